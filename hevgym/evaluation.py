@@ -12,8 +12,10 @@ soc_initial, soc_final, max_speed_error_mps, pct_of_dp, wall_s`` and, on DP rows
 ``dp_same_soc`` the other rows add ``dp_same_soc_fuel_g, dp_same_soc_soc_final,
 pct_of_dp_same_soc``.
 
-``mpg_soc_corrected`` is Eq. (3.30) with the signed SOC change (``hevgym.metrics``, the
-env's ``info["episode_summary"]``); ``pct_of_dp = 100 x MPG / DP's MPG`` on the same cycle.
+``mpg_soc_corrected`` is the dissertation's pairing (:func:`hevgym.metrics.mpg_soc_corrected`):
+Eq. (3.30) for a run that ends with a charge deficit, Eq. (3.31) for one that ends with a
+surplus (``soc_correction`` says which; ``mpg_eq330`` and ``mpg_eq331`` give both, signed);
+``pct_of_dp = 100 x MPG / DP's MPG`` on the same cycle.
 """
 
 from __future__ import annotations
@@ -46,6 +48,11 @@ ROW_KEYS = (
     "soc_final",
     "max_speed_error_mps",
     "pct_of_dp",
+    "soc_correction",
+    "mpg_eq330",
+    "mpg_eq331",
+    "eta_d_g",
+    "eta_r_m",
     "wall_s",
     "dp_soc_points",
     "dp_control_levels",
@@ -240,10 +247,8 @@ def compare(
             "policy": name,
             "cycle": summary.get("cycle", label),
             "vehicle": base.vehicle.name,
-            "mpg_soc_corrected": float(summary["mpg_soc_corrected_eq330"]),
             "mpg": float(summary["mpg"]),
             "fuel_g": float(summary["fuel_g"]),
-            "fuel_soc_corrected_g": float(summary["fuel_soc_corrected_g"]),
             "distance_m": float(summary["distance_m"]),
             "soc_initial": float(summary["soc_initial"]),
             "soc_final": float(summary["soc_final"]),
@@ -251,6 +256,7 @@ def compare(
             "pct_of_dp": None,
             "wall_s": wall,
         }
+        row.update(soc_corrected_fields(row, base.vehicle, base.cycle, summary["eta_d_g"]))
         if name == "dp":
             row["dp_soc_points"] = int(policy.solution.n_soc)
             row["dp_control_levels"] = int(policy.solution.n_controls)
@@ -283,6 +289,33 @@ def compare(
     return episodes
 
 
+def soc_corrected_fields(row: dict, vehicle: Any, cycle: Any, eta_d_g: float) -> dict:
+    """The SOC-corrected economy of one run (see the module docstring).
+
+    ``row`` needs ``distance_m, fuel_g, soc_initial, soc_final``; ``eta_r`` is measured on
+    ``cycle`` (:func:`hevgym.metrics.ev_distance_per_soc_m`; ``nan`` where the vehicle cannot
+    drive it electrically, and then a surplus is corrected with Eq. 3.30).
+    """
+    from hevgym import metrics
+    from hevgym.errors import InfeasibleError
+
+    try:
+        eta_r = float(metrics.ev_distance_per_soc_m(vehicle, cycle))
+    except InfeasibleError:
+        eta_r = float("nan")
+    args = (row["distance_m"], row["fuel_g"], row["soc_initial"], row["soc_final"])
+    surplus = row["soc_final"] > row["soc_initial"]
+    return {
+        "mpg_soc_corrected": float(metrics.mpg_soc_corrected(*args, eta_d_g, eta_r)),
+        "fuel_soc_corrected_g": float(metrics.fuel_soc_corrected_g(*args, eta_d_g, eta_r)),
+        "soc_correction": "eq331" if surplus and np.isfinite(eta_r) else "eq330",
+        "mpg_eq330": float(metrics.mpg_soc_corrected_eq330(*args, eta_d_g)),
+        "mpg_eq331": float(metrics.mpg_soc_corrected_eq331(*args, eta_r)),
+        "eta_d_g": float(eta_d_g),
+        "eta_r_m": eta_r,
+    }
+
+
 def fill_pct_of_dp(rows: list[dict]) -> None:
     """Set ``pct_of_dp = 100 x mpg_soc_corrected / DP's`` for rows whose cycle has DP."""
     dp = {r["cycle"]: r["mpg_soc_corrected"] for r in rows if r["policy"] == "dp"}
@@ -294,7 +327,7 @@ def fill_pct_of_dp(rows: list[dict]) -> None:
 
 
 def markdown_table(rows: Sequence[dict]) -> str:
-    """The comparison as a Markdown table (MPG and % of DP are SOC-corrected, Eq. 3.30)."""
+    """The comparison as a Markdown table (MPG and % of DP SOC-corrected, Eq. 3.30/3.31)."""
     head = (
         "| cycle | policy | MPG (SOC-corr.) | % of DP | fuel [g] | SOC start -> end "
         "| max speed error [m/s] | wall [s] |"

@@ -19,6 +19,13 @@ surplus is worth. With the printed absolute value a surplus would be penalised i
 which contradicts the text ("we consider an SOC rise ... as additional EV miles"); the signed
 reading makes each formula hold in both directions and reduces to the printed one for a
 deficit (Eq. 3.30) or a surplus (Eq. 3.31).
+
+:func:`mpg_soc_corrected` is the dissertation's own pairing, and the one the evaluation
+harness ranks by: eta_d "is used ... when the SOC at the end of a drive cycle is lower than
+the initial SOC" (Eq. 3.30), and a surplus counts as EV distance (Eq. 3.31). The two rates
+are not the same price: charging parked costs more fuel per unit SOC than a surplus saves
+on the road (the EV distance it buys is driven through B's losses), so crediting a surplus
+at eta_d would let a run that ends overcharged look better than the charge-balanced optimum.
 """
 
 from __future__ import annotations
@@ -48,10 +55,12 @@ __all__ = [
     "cumulative_corrected_mpg",
     "energy_residual_fraction",
     "ev_distance_per_soc_m",
+    "fuel_soc_corrected_g",
     "gallons",
     "ledger_summary",
     "max_speed_error",
     "mpg",
+    "mpg_soc_corrected",
     "mpg_soc_corrected_eq330",
     "mpg_soc_corrected_eq331",
     "parked_charging",
@@ -166,6 +175,75 @@ def mpg_soc_corrected_eq331(
     f = np.asarray(fuel_g, dtype=float)
     ok = (f > 0) & (corrected >= 0)
     out = np.where(ok, mpg(corrected, np.where(ok, f, 1.0)), np.nan)
+    return float(out) if out.ndim == 0 else out
+
+
+def _surplus_uses_eq331(soc_initial, soc_final, eta_r: float) -> np.ndarray:
+    """Where the seed's pairing takes Eq. 3.31: a surplus, when eta_r is known."""
+    surplus = np.asarray(soc_final, dtype=float) > np.asarray(soc_initial, dtype=float)
+    return surplus & bool(np.isfinite(eta_r))
+
+
+def mpg_soc_corrected(
+    distance_m: ArrayLike,
+    fuel_g: ArrayLike,
+    soc_initial: ArrayLike,
+    soc_final: ArrayLike,
+    eta_d: float,
+    eta_r: float,
+) -> np.ndarray | float:
+    """The dissertation's SOC-corrected MPG: Eq. 3.30 for a deficit, Eq. 3.31 for a surplus.
+
+    A run that ends below its initial SOC is charged the fuel that restores the deficit
+    parked (Eq. 3.30, ``eta_d``); one that ends above is credited the EV distance the
+    surplus drives on the same cycle (Eq. 3.31, ``eta_r``). Where ``eta_r`` is not finite
+    (the vehicle cannot drive the cycle electrically) a surplus falls back to Eq. 3.30.
+
+    Parameters
+    ----------
+    distance_m, fuel_g
+        Distance [m] and fuel [g] of the run.
+    soc_initial, soc_final
+        SOC at the start and the end [-].
+    eta_d
+        Fuel per unit SOC [g] (:func:`parked_charging_fuel_per_soc_g`).
+    eta_r
+        EV distance per unit SOC [m] on the run's cycle (:func:`ev_distance_per_soc_m`).
+
+    Returns
+    -------
+    float or ndarray
+        MPG; ``nan`` where the chosen formula is undefined.
+    """
+    use_331 = _surplus_uses_eq331(soc_initial, soc_final, eta_r)
+    e330 = mpg_soc_corrected_eq330(distance_m, fuel_g, soc_initial, soc_final, eta_d)
+    e331 = mpg_soc_corrected_eq331(distance_m, fuel_g, soc_initial, soc_final, eta_r)
+    out = np.where(use_331, e331, e330)
+    return float(out) if out.ndim == 0 else out
+
+
+def fuel_soc_corrected_g(
+    distance_m: ArrayLike,
+    fuel_g: ArrayLike,
+    soc_initial: ArrayLike,
+    soc_final: ArrayLike,
+    eta_d: float,
+    eta_r: float,
+) -> np.ndarray | float:
+    """The fuel [g] at which the run's distance gives :func:`mpg_soc_corrected`.
+
+    ``F + eta_d (SOC_initial - SOC_final)`` for a deficit (Eq. 3.30) and
+    ``F D / (D + eta_r (SOC_final - SOC_initial))`` for a surplus (Eq. 3.31 as fuel at the
+    run's distance); parameters as :func:`mpg_soc_corrected`.
+    """
+    f = np.asarray(fuel_g, dtype=float)
+    d = np.asarray(distance_m, dtype=float)
+    s0 = np.asarray(soc_initial, dtype=float)
+    s1 = np.asarray(soc_final, dtype=float)
+    use_331 = _surplus_uses_eq331(s0, s1, eta_r)
+    credit = d + (eta_r if np.isfinite(eta_r) else 0.0) * (s1 - s0)
+    e331 = np.where(credit > 0, f * d / np.where(credit > 0, credit, 1.0), np.nan)
+    out = np.where(use_331, e331, f + eta_d * (s0 - s1))
     return float(out) if out.ndim == 0 else out
 
 

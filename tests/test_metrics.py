@@ -43,6 +43,23 @@ def test_eq330_eq331_signed_correction():
     assert math.isnan(metrics.mpg_soc_corrected_eq331(d, 0.0, 0.5, 0.5, eta_r))
 
 
+def test_seed_pairing_takes_eq330_for_a_deficit_and_eq331_for_a_surplus():
+    d, f = 1609.344 * 40, GALLON_G
+    eta_d, eta_r = GALLON_G / 0.1, 1609.344 * 10 / 0.1
+    # Deficit 0.1: one more gallon (Eq. 3.30); surplus 0.1: ten more miles (Eq. 3.31).
+    assert metrics.mpg_soc_corrected(d, f, 0.55, 0.45, eta_d, eta_r) == pytest.approx(20.0)
+    assert metrics.mpg_soc_corrected(d, f, 0.45, 0.55, eta_d, eta_r) == pytest.approx(50.0)
+    # Without eta_r a surplus falls back to Eq. 3.30 (credited at eta_d).
+    assert metrics.mpg_soc_corrected(d, f, 0.45, 0.50, eta_d, math.nan) == pytest.approx(80.0)
+    # Vectorised, and the fuel form gives the same MPG at the run's distance.
+    s1 = np.array([0.45, 0.5, 0.55])
+    mpg = metrics.mpg_soc_corrected(d, f, 0.5, s1, eta_d, eta_r)
+    fuel = metrics.fuel_soc_corrected_g(d, f, 0.5, s1, eta_d, eta_r)
+    np.testing.assert_allclose(metrics.mpg(d, fuel), mpg, rtol=1e-12)
+    assert fuel[0] == pytest.approx(1.5 * GALLON_G) and fuel[1] == pytest.approx(GALLON_G)
+    assert fuel[2] == pytest.approx(GALLON_G * 40 / 45)
+
+
 def test_cumulative_corrected_mpg_shape_and_last_value():
     dist = np.linspace(0, 16000, 11)
     fuel = np.linspace(0, 900, 11)

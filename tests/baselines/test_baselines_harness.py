@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import baselines  # noqa: F401  (the package, imported before the harness needs it)
-from hevgym import cycles, evaluation
+from hevgym import cycles, evaluation, metrics
 from hevgym.cli import main
 from hevgym.cycles import DriveCycle
 
@@ -41,6 +41,13 @@ def test_compare_rows_and_pct_of_dp(short_csv, tmp_path):
             100 * r["mpg_soc_corrected"] / dp["mpg_soc_corrected"]
         )
         assert r["wall_s"] > 0 and r["soc_initial"] == pytest.approx(0.55)
+        # The seed's pairing: Eq. 3.30 for a deficit, Eq. 3.31 for a surplus.
+        surplus = r["soc_final"] > r["soc_initial"]
+        assert r["soc_correction"] == ("eq331" if surplus else "eq330")
+        assert r["mpg_soc_corrected"] == r[f"mpg_{r['soc_correction']}"]
+        assert metrics.mpg(r["distance_m"], r["fuel_soc_corrected_g"]) == pytest.approx(
+            r["mpg_soc_corrected"], rel=1e-12
+        )
     ep = eps[1]
     assert ep.traces["soc"].shape == (part.n_steps + 1,)
     assert ep.traces["fuel_g"].sum() == pytest.approx(rows[1]["fuel_g"], rel=1e-9)
