@@ -179,7 +179,10 @@ class Trajectory:
         """The run's figures, units in the keys (the JSON of ``hevgym simulate``).
 
         ``mpg_soc_corrected_eq330`` and ``..._eq331`` use eta_d and eta_r of
-        :mod:`hevgym.metrics` (eta_r on ``base_cycle``, the cycle before repetition).
+        :mod:`hevgym.metrics` (eta_r on ``base_cycle``, the cycle before repetition), both
+        with the signed SOC change; ``mpg_soc_corrected`` is the dissertation's pairing of
+        them (Eq. 3.30 for a deficit, Eq. 3.31 for a surplus,
+        :func:`hevgym.metrics.mpg_soc_corrected`).
         ``energy_residual_frac`` is the ledger residual over the energy in. Where a failure
         leaves the vehicle unable to move, only ``propelled`` (false), ``failures`` and
         ``notes`` carry information and the numbers are ``None``.
@@ -198,7 +201,7 @@ class Trajectory:
             "wall_s": self.wall_s,
         }
         keys = (
-            "distance_m fuel_g mpg soc_initial soc_final soc_min soc_max "
+            "distance_m fuel_g mpg soc_initial soc_final soc_min soc_max mpg_soc_corrected "
             "mpg_soc_corrected_eq330 mpg_soc_corrected_eq331 max_speed_error_mps "
             "energy_residual_frac time_in_state_s energy_j eta_d_g_per_soc eta_r_m_per_soc "
             "engine_on_s engine_starts"
@@ -227,6 +230,7 @@ class Trajectory:
             "soc_final": s1,
             "soc_min": float(min(s0, np.min(s["soc"]))),
             "soc_max": float(max(s0, np.max(s["soc"]))),
+            "mpg_soc_corrected": metrics.mpg_soc_corrected(dist, fuel, s0, s1, eta_d, eta_r),
             "mpg_soc_corrected_eq330": metrics.mpg_soc_corrected_eq330(dist, fuel, s0, s1, eta_d),
             "mpg_soc_corrected_eq331": metrics.mpg_soc_corrected_eq331(dist, fuel, s0, s1, eta_r),
             "max_speed_error_mps": float(np.max(np.abs(s["speed_error_max_mps"]))),

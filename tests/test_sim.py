@@ -98,14 +98,17 @@ def test_three_hwfet_soc_band(sedan):
 def test_corrected_mpg_close_to_conventional(sedan):
     """Table 3.7: SOC-corrected vs charge-balanced MPG (seed: within 2.2 %).
 
-    Eq. 3.30 agrees within 3 % on UDDS and HWFET; Eq. 3.31 within 3 % on HWFET. On UDDS
-    Eq. 3.31 values the SOC deficit at EV-driving cost, ~17 % below its fuel value, which
-    moves it 5-7 % from the conventional number (see docs/reproduction/ch3.md).
+    The seed's pairing (Eq. 3.30 for UDDS's deficit, Eq. 3.31 for HWFET's surplus) agrees
+    within 3 % on both. Signed, Eq. 3.30 agrees within 3 % on both; Eq. 3.31 applied to
+    UDDS's deficit values it at EV-driving cost, ~17 % below its fuel value, which moves it
+    5-7 % from the conventional number (see docs/reproduction/ch3.md).
     """
     for name in ("udds", "hwfet"):
         s = hevgym.simulate(sedan, name, mode="backward").summary()
         conv = sim.conventional_mpg(sedan, name, repeats=6, mode="backward")
         ref = conv["mpg_conventional"]
+        assert (s["soc_final"] > s["soc_initial"]) == (name == "hwfet")
+        assert abs(s["mpg_soc_corrected"] / ref - 1) < 0.03
         assert abs(s["mpg_soc_corrected_eq330"] / ref - 1) < 0.03
         if name == "hwfet":
             assert abs(s["mpg_soc_corrected_eq331"] / ref - 1) < 0.03

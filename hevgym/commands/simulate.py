@@ -68,6 +68,7 @@ def _print(s: dict) -> None:
         return
     rows = [
         ("distance_m", "{:.1f}"), ("fuel_g", "{:.2f}"), ("mpg", "{:.2f}"),
+        ("mpg_soc_corrected", "{:.2f}"),
         ("mpg_soc_corrected_eq330", "{:.2f}"), ("mpg_soc_corrected_eq331", "{:.2f}"),
         ("mpg_conventional", "{:.2f}"), ("soc_initial", "{:.4f}"), ("soc_final", "{:.4f}"),
         ("soc_min", "{:.4f}"), ("soc_max", "{:.4f}"), ("max_speed_error_mps", "{:.4f}"),
