@@ -93,6 +93,27 @@ def efficiency(p: MachineParams, torque_nm: ArrayLike, speed_rad_s: ArrayLike) -
     return eta
 
 
+def bus_power_coefficients(p: MachineParams, speed_rad_s: ArrayLike):
+    """Coefficients of the bus power as a function of torque at a fixed speed.
+
+    ``P_e(T) = T omega + eta_p |T omega| + a T^2 + d`` (the losses of :func:`losses_w`:
+    copper and core losses are both ``i_q^2`` times a resistance, so quadratic in T).
+
+    Returns
+    -------
+    a, d
+        ``a = (R + R_C x^2 / (x^2 + R_C^2)) / k_t^2`` [W/(N·m)^2] with ``x = L omega_e``,
+        and the damping loss ``d = b omega^2`` [W].
+    """
+    w = np.asarray(speed_rad_s, dtype=float)
+    kt = p.torque_constant_nm_per_a
+    x = p.inductance_q_h * 0.5 * p.poles * w
+    r_eff = p.resistance_ohm + p.core_loss_resistance_ohm * x**2 / (
+        x**2 + p.core_loss_resistance_ohm**2
+    )
+    return r_eff / kt**2, p.damping_nm_s * w**2
+
+
 def torque_for_electrical_power(
     p: MachineParams, power_w: ArrayLike, speed_rad_s: ArrayLike, motoring: ArrayLike
 ) -> np.ndarray:
@@ -106,15 +127,10 @@ def torque_for_electrical_power(
     w = np.asarray(speed_rad_s, dtype=float)
     pw = np.asarray(power_w, dtype=float)
     mot = np.asarray(motoring, dtype=bool)
-    kt = p.torque_constant_nm_per_a
-    x = p.inductance_q_h * 0.5 * p.poles * w
-    r_eff = p.resistance_ohm + p.core_loss_resistance_ohm * x**2 / (
-        x**2 + p.core_loss_resistance_ohm**2
-    )
-    a = r_eff / kt**2  # W / (N·m)^2
+    a, damping = bus_power_coefficients(p, w)
     s = np.where(mot, 1.0, -1.0)  # sign of T omega on the branch
     b = np.abs(w) * (1.0 + s * p.efficiency_penalty)  # |dP/dT| of the linear term
-    c = p.damping_nm_s * w**2 - pw
+    c = damping - pw
     # Solve a u^2 + s b u + c = 0 for u = |T| >= 0 on the branch (T omega = s |T| |w|).
     disc = np.maximum(b**2 - 4.0 * a * c, 0.0)
     root = np.where(mot, (-b + np.sqrt(disc)) / (2.0 * a), (b - np.sqrt(disc)) / (2.0 * a))

@@ -620,6 +620,77 @@ class EECVT:
         t_lo_m, binds_m = self._b_charge_bound(sub[0], p_ea, sub[3], idle_b)
         return (np.maximum(-t_env_b, t_lo_m) <= shaft - mid + 1e-9) | ~binds_m
 
+    def _derate_engine(self, hi, sub, shaft):
+        """Largest engine torque in ``[0, hi]`` that passes :meth:`_derate_ok` (shape (c,)).
+
+        In closed form instead of 30 bisection steps. Each machine's bus power is
+        ``T omega + eta_p |T omega| + a T^2 + d`` (:func:`machine.bus_power_coefficients`),
+        so with A's torque ``-T_E`` and B's ``u = T_shaft - T_E`` the charge-limit boundary
+        ``g(T_E) = P_A + P_B + P_acc + P_chg,max = 0`` (the bus absorbs exactly the charge
+        power allowed) is a quadratic in T_E on each piece of constant sign of u. g falls as
+        T_E rises (A generates more, B needs less), so the boundary is its smaller root:
+        on ``u >= 0`` if that root has ``T_E <= T_shaft``, else on ``u < 0``. B must also
+        stay within its envelope (``T_E <= T_shaft + T_B,max``) and on the near side of
+        its maximum-regeneration torque (the charge bound is the smaller-current root).
+        Below the root of ``h(T_E) = P_A + P_acc + P_chg,max + min P_B`` the charge limit
+        does not bind at all (B cannot reach it; the brakes take the rest), which passes
+        the test as well: the boundary is the larger of the two.
+
+        Every element is checked with the bisection's own test: the result must pass and
+        a torque ``5e-10 hi`` above it fail (finer than 30 bisection steps' ``2^-30 hi``);
+        where the smallest bisection midpoint ``2^-30 hi`` already fails the result is 0,
+        as 30 steps give. Elements that fail the check (about 1 in 10^4 random states, at
+        round-off-sized margins the quadratics do not resolve) take the bisection.
+        """
+        v = self.vehicle
+        ma, mb = v.machine_a, v.machine_b
+        w_d, w_a, _, p_chg = sub
+        a_a, d_a = machine_model.bus_power_coefficients(ma, w_a)
+        a_b, d_b = machine_model.bus_power_coefficients(mb, w_d)
+        k_a = ma.efficiency_penalty * np.abs(w_a) - w_a  # P_A's linear coefficient in T_E >= 0
+        qa = a_a + a_b
+        c0 = a_b * shaft**2 + d_a + d_b + v.accessory_power_w + p_chg
+        pen_b = mb.efficiency_penalty * np.abs(w_d)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            roots = []
+            for k_b in (w_d + pen_b, w_d - pen_b):  # B motoring (u >= 0), generating (u < 0)
+                qb = k_a - 2.0 * a_b * shaft - k_b
+                qc = c0 + k_b * shaft
+                disc = qb * qb - 4.0 * qa * qc
+                # The smaller root in the form without cancellation (-qb > 0 where it holds).
+                # No real root: g > 0 on the whole piece, the charge limit never binds there.
+                roots.append(np.where(disc >= 0.0, 2.0 * qc / (-qb + np.sqrt(disc)), np.inf))
+            # The vertex of B's generating parabola (maximum regeneration), u* = -k / 2 a_B.
+            k_gen = w_d - pen_b
+            t_vertex = shaft + k_gen / (2.0 * a_b)
+            # h's root, less the tolerance of the "binds" test of _b_charge_bound (it moves
+            # the boundary by about 1e-9 |P| / omega_A, more than the check's window).
+            p_min = d_b - k_gen * k_gen / (4.0 * a_b)
+            hc = d_a + v.accessory_power_w + p_chg + p_min - (1e-9 * np.abs(p_min) + 1e-6)
+            disc = k_a * k_a - 4.0 * a_a * hc
+            h_root = np.where(disc >= 0.0, 2.0 * hc / (-k_a + np.sqrt(disc)), np.nan)
+        t_env_b = machine_model.max_torque_nm(mb, w_d)
+        t = np.where(roots[0] <= shaft, roots[0], roots[1])
+        t = np.fmax(np.minimum(np.minimum(t, shaft + t_env_b), t_vertex), h_root)
+        cand = t - 1e-10 * hi
+        # The bisection's smallest midpoint: where it fails, 30 steps give exactly 0.
+        first = hi * 2.0**-30
+        probe = np.stack([cand, t + 4e-10 * hi, first], axis=1)
+        idle_b = machine_model.electrical_power_w(mb, 0.0, w_d)
+        with np.errstate(invalid="ignore"):
+            ok = self._derate_ok(probe, [x[:, None] for x in sub], shaft[:, None],
+                                 t_env_b[:, None], idle_b[:, None])  # fmt: skip
+            none = ~ok[:, 2]
+            cand = np.where(none, 0.0, cand)
+            good = none | (ok[:, 0] & ~ok[:, 1] & (cand >= first) & (cand < hi))
+        if not good.all():
+            bad = np.flatnonzero(~good)
+            cand = np.where(good, cand, 0.0)
+            cand[bad] = self._bisect_derate(
+                np.zeros(bad.size), hi[bad], [x[bad] for x in sub], shaft[bad]
+            )
+        return cand
+
     def _bisect_derate(self, lo, hi, sub, shaft, iterations: int = 30):
         """``iterations`` bisection steps on [lo, hi] (shape (c,)): the final ``lo``.
 
@@ -678,21 +749,19 @@ class EECVT:
         t_lo = np.maximum(-t_env, t_lo_batt)
         need = d.shaft_torque_nm - t_e
         # Charge conflict: B would have to push more torque than the trace needs so that the
-        # battery is not overcharged. Derate the engine by bisection (monotone in T_E).
+        # battery is not overcharged. Derate the engine to the limit (monotone in T_E).
         # (Where only B's maximum regeneration binds, the brakes take the surplus torque.)
         conflict = np.atleast_1d((t_lo > need + 1e-9) & binds & (t_e > 0.0))
         if np.any(conflict):
             scalar = np.ndim(t_lo) == 0 and np.ndim(need) == 0 and np.ndim(t_e) == 0
             t_e = np.array(np.broadcast_to(t_e, conflict.shape), dtype=float)
             idx = np.nonzero(conflict)
-            lo = np.zeros(len(idx[0]))
             hi = t_e[idx].copy()
             sub = [
                 np.broadcast_to(x, conflict.shape)[idx] for x in (w_d, w_a, p_dis_max, p_chg_max)
             ]
             shaft = np.broadcast_to(d.shaft_torque_nm, conflict.shape)[idx]
-            lo = self._bisect_derate(lo, hi, sub, shaft)
-            t_e[idx] = lo
+            t_e[idx] = self._derate_engine(hi, sub, shaft)
             if scalar:
                 t_e = t_e[0]
             bounds = self.b_torque_bounds(w_d, w_a, t_e, p_dis_max, p_chg_max)

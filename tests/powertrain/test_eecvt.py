@@ -262,6 +262,56 @@ def test_engine_derated_only_when_the_battery_cannot_absorb():
     assert float(r.battery_power_w) == pytest.approx(-float(window[1]), rel=1e-6)
 
 
+def _derate_cases(pt: EECVT, monkeypatch, seeds=range(3)):
+    """(hi, sub, shaft) of every engine derate the steps of random batches ask for."""
+    seen = []
+    derate = EECVT._derate_engine
+
+    def record(self, hi, sub, shaft):
+        seen.append((hi.copy(), [x.copy() for x in sub], shaft.copy()))
+        return derate(self, hi, sub, shaft)
+
+    monkeypatch.setattr(EECVT, "_derate_engine", record)
+    for seed in seeds:
+        pt.step(*_random_batch(pt, np.random.default_rng(seed), 8000))
+    monkeypatch.undo()
+    hi = np.concatenate([c[0] for c in seen])
+    sub = [np.concatenate([c[1][i] for c in seen]) for i in range(4)]
+    return hi, sub, np.concatenate([c[2] for c in seen])
+
+
+def test_analytic_engine_derate_agrees_with_the_bisection(pt, monkeypatch):
+    """The closed-form derate (roots of the bus-power quadratics) lands where 30 steps of
+    bisection on the same test do, on every kind of boundary, and rarely needs them."""
+    hi, sub, shaft = _derate_cases(pt, monkeypatch)
+    calls = []
+    bisect = EECVT._bisect_derate
+
+    def counted(self, lo, hi_, sub_, shaft_, iterations=30):
+        calls.append(lo.size)
+        return bisect(self, lo, hi_, sub_, shaft_, iterations)
+
+    monkeypatch.setattr(EECVT, "_bisect_derate", counted)
+    t = pt._derate_engine(hi, sub, shaft)
+    monkeypatch.undo()
+    ref = pt._bisect_derate(np.zeros(hi.size), hi, sub, shaft)
+    assert hi.size > 1000
+    np.testing.assert_array_less(np.abs(t - ref), hi * 2.0**-30 + 1e-300)
+    assert sum(calls) <= 0.01 * hi.size  # the quadratics describe (almost) every case
+    # Every kind of boundary appears: B motoring (u >= 0) and generating, B's envelope, the
+    # charge limit ceasing to bind, and a full derate to zero.
+    w_d = sub[0]
+    u = shaft - t
+    t_env = machine.max_torque_nm(pt.vehicle.machine_b, w_d)
+    assert np.any((u >= 0.0) & (t > 0.0)) and np.any((u < 0.0) & (t > 0.0))
+    assert np.any(np.abs(u + t_env) < 1e-6 * t_env)
+    mb = pt.vehicle.machine_b
+    p_ea = machine.electrical_power_w(pt.vehicle.machine_a, -t, sub[1])
+    _, binds = pt._b_charge_bound(w_d, p_ea, sub[3], machine.electrical_power_w(mb, 0.0, w_d))
+    assert np.any(~binds & (t > 0.0))
+    assert np.any(t == 0.0)
+
+
 def test_parked_charging_is_not_derated():
     """Table 3.1 'battery charging low speed' at a standstill: A generates the engine's
     power while B (or the brake) holds the shaft; nothing forces the engine to derate."""
