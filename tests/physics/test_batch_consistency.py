@@ -101,6 +101,7 @@ CASES = {
     "machine.electrical_power_w": (
         lambda t, w: machine.electrical_power_w(MB, t, w), [T_M, W_M]),
     "machine.efficiency": (lambda t, w: machine.efficiency(MB, t, w), [T_M, W_M]),
+    "machine.bus_power_coefficients": (lambda w: machine.bus_power_coefficients(MB, w), [W_M]),
     "machine.torque_for_electrical_power": (
         lambda p, w, m: machine.torque_for_electrical_power(MB, p, w, m),
         [_u(-60e3, 60e3), W_M, RNG.uniform(size=N) < 0.5]),
