@@ -762,10 +762,15 @@ class EECVT:
             ]
             shaft = np.broadcast_to(d.shaft_torque_nm, conflict.shape)[idx]
             t_e[idx] = self._derate_engine(hi, sub, shaft)
+            # B's bounds again where the engine torque changed (elementwise: the same
+            # values a full recomputation gives; the envelope does not depend on T_E).
+            _, hi_s, lo_s, binds_s = self.b_torque_bounds(sub[0], sub[1], t_e[idx], *sub[2:])
+            t_hi_batt, t_lo_batt, binds = (
+                np.array(np.broadcast_to(x, conflict.shape)) for x in (t_hi_batt, t_lo_batt, binds)
+            )
+            t_hi_batt[idx], t_lo_batt[idx], binds[idx] = hi_s, lo_s, binds_s
             if scalar:
-                t_e = t_e[0]
-            bounds = self.b_torque_bounds(w_d, w_a, t_e, p_dis_max, p_chg_max)
-            t_env, t_hi_batt, t_lo_batt, binds = bounds
+                t_e, t_hi_batt, t_lo_batt, binds = t_e[0], t_hi_batt[0], t_lo_batt[0], binds[0]
             t_hi = np.minimum(t_env, t_hi_batt)
             t_lo = np.maximum(-t_env, t_lo_batt)
             need = d.shaft_torque_nm - t_e
