@@ -366,10 +366,19 @@ def observe(
     )
     if np.ndim(speed) == 0:  # one env: a flat row (cheaper than stacking 0-d arrays)
         obs = np.array((*cols, *(np.asarray(preview) / SPEED_SCALE_MPS)), dtype=float)
-    else:
-        base = np.stack(cols, axis=-1)
-        obs = np.concatenate([base, np.asarray(preview, dtype=float) / SPEED_SCALE_MPS], axis=-1)
-    return np.clip(obs, low, high).astype(np.float32)
+        return np.clip(obs, low, high).astype(np.float32)
+    # A batch: entries along the first axis, so each column and the clip run on contiguous
+    # rows (several times faster than stacking the columns along the last axis).
+    batch = np.shape(speed)
+    n_base = len(cols)
+    obs = np.empty((n_base + np.shape(preview)[-1], *batch))
+    for i, col in enumerate(cols):
+        obs[i] = col
+    np.divide(np.moveaxis(np.asarray(preview, dtype=float), -1, 0), SPEED_SCALE_MPS,
+              out=obs[n_base:])  # fmt: skip
+    bounds = (slice(None),) + (None,) * len(batch)
+    np.minimum(np.maximum(obs, low[bounds], out=obs), high[bounds], out=obs)
+    return np.moveaxis(obs, 0, -1).astype(np.float32, order="C")
 
 
 def preview_offsets(cfg: EnvConfig) -> np.ndarray:
