@@ -82,10 +82,15 @@ def _broadcast(x, shape: tuple[int, ...]) -> np.ndarray:
     """``np.broadcast_to(x, shape)`` without its overhead when ``x`` already has the shape.
 
     Same result (a read-only view of the same values); ``np.broadcast_to`` costs several
-    microseconds a call, which dominated a scalar step.
+    microseconds a call, which dominated a scalar step. For a scalar step (shape ``()``)
+    the value is returned as a NumPy scalar: immutable like the read-only view, and every
+    later operation on it skips the array machinery (twenty times cheaper than on a 0-d
+    array).
     """
     a = np.asarray(x)
     if a.shape == shape:
+        if not shape:
+            return a[()]
         view = a.view()
         view.flags.writeable = False
         return view
@@ -277,7 +282,8 @@ class EECVT:
         "engine off" and u = 1 full power. Environments, ECMS and DP share this mapping.
         Values outside [-1, 1] are clipped (callers validate and flag them).
         """
-        u = np.clip(np.asarray(action, dtype=float), -1.0, 1.0)
+        # np.clip's values (NaN stays NaN) without its wrapper's cost.
+        u = np.minimum(np.maximum(np.asarray(action, dtype=float), -1.0), 1.0)
         power = 0.5 * (u + 1.0) * self.optimal_line.max_power_w
         on = power >= self.optimal_line.min_power_w
         w, t = self.optimal_line.point_for_power(power)
