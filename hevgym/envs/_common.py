@@ -302,8 +302,9 @@ def check_action(action: Any, n: int, batch: int | None) -> tuple[np.ndarray, np
             f"action{list(map(int, bad))} = {a[tuple(bad)]!r} is not finite (NaN or inf); "
             "actions must be finite numbers in [-1, 1]"
         )
-    clipped = np.clip(a, -1.0, 1.0)
-    return clipped, np.any(clipped != a, axis=-1)
+    # np.clip's values for finite entries, without its wrapper's cost (it dominated here).
+    clipped = np.minimum(np.maximum(a, -1.0), 1.0)
+    return clipped, (clipped != a).any(axis=-1)
 
 
 def engine_command(powertrain: EECVT, cfg: EnvConfig, u: np.ndarray):
@@ -366,7 +367,7 @@ def observe(
     )
     if np.ndim(speed) == 0:  # one env: a flat row (cheaper than stacking 0-d arrays)
         obs = np.array((*cols, *(np.asarray(preview) / SPEED_SCALE_MPS)), dtype=float)
-        return np.clip(obs, low, high).astype(np.float32)
+        return np.minimum(np.maximum(obs, low, out=obs), high, out=obs).astype(np.float32)
     # A batch: entries along the first axis, so each column and the clip run on contiguous
     # rows (several times faster than stacking the columns along the last axis).
     batch = np.shape(speed)
