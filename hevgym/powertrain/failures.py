@@ -14,14 +14,36 @@ Reconfigurations (the locks are simple locking devices, not clutches, Section 3.
     its stator on the output shaft, becomes the traction motor (omega_A = -omega_d,
     T_shaft = -T_A). Resolved by the same step with A in B's place (the two machines'
     parameters swapped, inertias kept) and relabelled.
-``direct`` (battery failed, or both machines failed: 1-0-x-x, 1-1-0-0) "lock beta"
+``direct`` (A failed with the battery, or both machines failed: 1-0-0-x, 1-1-0-0) "lock beta"
     A's rotor is locked to its stator, so the engine turns with the shaft (omega_E =
     omega_d) and its torque drives the vehicle directly through the final drive; the
     unpowered machines only drag (``damping_nm_s omega^2``). The engine needs
-    omega_d >= idle speed: it can neither creep nor idle at a stop, so from rest the vehicle
-    cannot launch; this shows as speed error and a note. Negative requests: the engine is
-    motored with fuel cut (its friction brakes the vehicle) and the friction brakes take
-    the rest.
+    omega_d >= idle speed: it can neither creep nor idle at a stop, and with A (or its
+    inverter) failed nothing can let it slip against the shaft (the architecture has no
+    clutch), so from rest the vehicle cannot launch; this shows as speed error and a note.
+    Negative requests: the engine is motored with fuel cut (its friction brakes the vehicle)
+    and the friction brakes take the rest.
+``asc`` (battery failed, A and its inverter work: 1-0-1-x) "lock beta", with a launch
+    Without DC power A's inverter can still apply the zero voltage vector (active short
+    circuit, :mod:`hevgym.physics.short_circuit`): A becomes a slip coupling between the
+    crankshaft and the shaft whose torque depends on the slip omega_A = omega_E - omega_d
+    alone (Eq. 3.17 with v = 0, Eq. 3.20), peaking at omega_e = R/L. The engine keeps
+    running (without DC power A cannot crank it again): at a stop and while braking below
+    the idle shaft speed the inverter opens all switches (no current once the DC-link
+    capacitor is charged, so no torque) and the engine idles; A's coupling torque at idle
+    slip exceeds the engine's full-load torque there, so it could not idle against the
+    short circuit. To drive below the idle shaft speed the engine runs at the lowest speed
+    >= idle where the coupling torque meets the request within its full-load torque, like a
+    fluid coupling; from rest that is on the falling side of the torque-slip curve, where the
+    engine's speed governor holds it. Where the least coupling torque available exceeds the
+    request (low speed, small request) the friction brakes take the excess, as a
+    torque-converter car creeps against its brakes. When the whole step is at or above the
+    idle shaft speed and the engine alone can meet the request, beta locks (a locking
+    device engages at zero slip: the engine's speed is brought down to the shaft's, a
+    transient outside this quasi-static model) and ``direct`` applies; beyond the engine's
+    locked full-load torque the coupling slips again if that gives more. A's slip power
+    ``T_E omega_A`` is its copper and core loss. B has no DC power either and only drags
+    (its own short circuit could only brake, which the friction brakes already do).
 ``direct_b`` (A failed: 1-1-0-1) "lock beta, various ICE speed"
     As ``direct`` with B and the battery: a single-ratio parallel hybrid. The engine runs
     its optimal-line torque at the shaft speed (more, up to full load, if B cannot make up
@@ -54,6 +76,7 @@ from hevgym.params import VehicleParams
 from hevgym.physics import battery as battery_model
 from hevgym.physics import engine as engine_model
 from hevgym.physics import machine as machine_model
+from hevgym.physics import short_circuit
 from hevgym.powertrain.eecvt import (
     B_TORQUE_LIMIT,
     BATTERY_CHARGE_LIMIT,
@@ -73,14 +96,18 @@ TABLE_3_5: dict[tuple[int, int, int, int], tuple[str, str, tuple[str, ...]]] = {
     (0, 1, 1, 1): ("Only EV mode is possible", "ev_b", ()),
     (1, 0, 0, 0): ("Need to lock beta, various ICE operation required", "direct", ("beta",)),
     (1, 0, 0, 1): ("Need to lock beta, various ICE operation required", "direct", ("beta",)),
-    (1, 0, 1, 0): ("Need to lock beta, various ICE operation required", "direct", ("beta",)),
-    (1, 0, 1, 1): ("Need to lock beta, various ICE operation required", "direct", ("beta",)),
+    (1, 0, 1, 0): ("Need to lock beta, various ICE operation required", "asc", ("beta",)),
+    (1, 0, 1, 1): ("Need to lock beta, various ICE operation required", "asc", ("beta",)),
     (1, 1, 0, 0): ("Need to lock beta, various ICE operation required", "direct", ("beta",)),
     (1, 1, 0, 1): ("Need to lock beta, various ICE speed required", "direct_b", ("beta",)),
     (1, 1, 1, 0): ("Various ICE torque required", "ice_torque", ()),
 }
 
 CHARGE_SPEED_MARGIN_RAD_S = 60.0  # ice_torque: engine over shaft speed while charging
+# asc: engine speeds searched between max(idle, omega_d) and the engine's top speed (3 rad/s
+# apart on sedan-ch3), then each crossing is bisected (to 3e-6 rad/s) and polished.
+ASC_GRID = 193
+ASC_REFINE = 20
 
 
 @dataclass(frozen=True)
@@ -186,10 +213,11 @@ class FailedPowertrain:
         # Shortfall: the highest end speed at which the capacity covers the torque it needs.
         # The capacity depends on the speed reached (engine envelope, idle, B's envelope).
         # First a few passes of "reach what the capacity allows, re-evaluate there" (it
-        # settles in one or two on the traction branch), then bisection on the end speed,
-        # between 0 and the trace's target, for the steps that have not settled.
+        # settles in one or two on the traction branch, in five where the capacity varies
+        # with the speed reached, as the short-circuit coupling's does), then bisection on
+        # the end speed, between 0 and the trace's target, for the steps that have not.
         d, pending = demand, short
-        for _ in range(4):
+        for _ in range(6):
             a_max = self.pt.max_accel_for_shaft_torque(d, comps["capacity"], dt_s)
             v1 = np.maximum(d.speed_start_mps + a_max * dt_s, 0.0)
             v1 = np.where(pending, np.minimum(v1, d.speed_end_mps), d.speed_end_mps)
@@ -251,6 +279,8 @@ class FailedPowertrain:
         zero = np.zeros(shape)
         charging = np.broadcast_to(np.asarray(charging, dtype=bool), shape)
         flags = np.zeros(shape, dtype=np.int64)
+        if self.strategy == "asc":
+            return self._components_asc(d)
         if self.strategy in ("direct", "direct_b"):
             w_e = np.broadcast_to(w_d, shape).astype(float)
             # Coupled to the shaft, the engine runs only if it is above idle speed all step.
@@ -340,6 +370,154 @@ class FailedPowertrain:
             "capacity": np.where(positive, cap, 0.0) + t_b, "flags": flags,
         }  # fmt: skip
 
+    def asc_engine_torque_nm(self, engine_speed_rad_s, shaft_speed_rad_s) -> np.ndarray:
+        """Engine torque that turns A's shorted rotor at the slip omega_E - omega_d [N·m].
+
+        The short-circuit torque of :func:`hevgym.physics.short_circuit.short_circuit` plus
+        A's damping (Eq. 4.15), both opposing the slip; the stator passes it to the shaft.
+        """
+        pa = self.vehicle.machine_a
+        slip = np.asarray(engine_speed_rad_s, float) - np.asarray(shaft_speed_rad_s, float)
+        return -short_circuit.short_circuit_torque_nm(pa, slip) + pa.damping_nm_s * slip
+
+    def _asc_feasible(self, w_e, w_d):
+        """The engine at full load can hold ``w_e`` against A's short circuit."""
+        t = self.asc_engine_torque_nm(w_e, w_d)
+        return t <= engine_model.wot_torque_nm(self.vehicle.engine, w_e), t
+
+    @staticmethod
+    def _crossing(pred, fun, x_false, x_true):
+        """Point on the true side of a crossing of ``pred`` between two speeds (arrays).
+
+        ``ASC_REFINE`` bisections, then one secant step on ``fun`` (the smooth function
+        whose sign change ``pred`` marks) to float resolution, kept where ``pred`` holds.
+        """
+        for _ in range(ASC_REFINE):
+            mid = 0.5 * (x_false + x_true)
+            ok = pred(mid)
+            x_true, x_false = np.where(ok, mid, x_true), np.where(ok, x_false, mid)
+        f_t, f_f = fun(x_true), fun(x_false)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            x = x_true - f_t * (x_true - x_false) / (f_t - f_f)
+        x = np.where(np.isfinite(x), np.clip(x, np.minimum(x_false, x_true),
+                                             np.maximum(x_false, x_true)), x_true)  # fmt: skip
+        # The root itself may fall on either side of ``pred``: then a nudge of 2^-20 of the
+        # remaining gap towards the true side.
+        nudged = x + (x_true - x) * 2.0**-20
+        return np.where(pred(x), x, np.where(pred(nudged), nudged, x_true))
+
+    def _asc_slip_point(self, w_d, t_req):
+        """Slipping operating point of the short-circuit coupling (``asc``).
+
+        Returns the engine speed (the lowest >= max(idle, omega_d) whose coupling torque
+        reaches ``t_req`` within the engine's full load, else the speed of the largest
+        feasible coupling torque), its coupling torque, that largest torque (the capacity)
+        and whether any engine speed is feasible at all.
+        """
+        eng = self.vehicle.engine
+        top = eng.max_speed_rad_s
+        lo = np.clip(np.maximum(w_d, eng.idle_speed_rad_s), eng.idle_speed_rad_s, top)
+        grid = lo[:, None] + (top - lo)[:, None] * np.linspace(0.0, 1.0, ASC_GRID)[None, :]
+        wd = w_d[:, None]
+        feas, t_grid = self._asc_feasible(grid, wd)
+        any_feas = feas.any(axis=1)
+        rows = np.arange(w_d.size)
+        # The lowest feasible engine speed whose coupling torque reaches the request.
+        tr = t_req[:, None]
+        cond = feas & (t_grid >= tr)
+        has = cond.any(axis=1)
+        j = np.argmax(cond, axis=1)
+        w_pick = grid[rows, j]
+        inner = has & (j > 0)
+        if np.any(inner):
+            idx = np.nonzero(inner)[0]
+
+            def meets(w, i=idx):
+                ok, t = self._asc_feasible(w, w_d[i])
+                return ok & (t >= t_req[i])
+
+            # The crossing is the request's (T = t_req) where the grid point below it is
+            # feasible, else the full-load curve's.
+            torque_side = feas[idx, j[idx] - 1]
+
+            def gap(w, i=idx, ts=torque_side):
+                t = self.asc_engine_torque_nm(w, w_d[i])
+                return np.where(ts, t - t_req[i], engine_model.wot_torque_nm(eng, w) - t)
+
+            w_pick[idx] = self._crossing(meets, gap, grid[idx, j[idx] - 1], grid[idx, j[idx]])
+        # Capacity: the best feasible grid point; where no grid point meets the request, it
+        # is refined towards an infeasible neighbour (where the coupling torque meets the
+        # full-load curve), since only there does its precision matter.
+        h = np.where(feas, t_grid, -np.inf)
+        k = np.argmax(h, axis=1)
+        w_cap, t_cap = grid[rows, k], h[rows, k]
+        for nb in (k + 1, k - 1):
+            nb_c = np.clip(nb, 0, ASC_GRID - 1)
+            edge = ~has & any_feas & (nb == nb_c) & ~feas[rows, nb_c]
+            if np.any(edge):
+                idx = np.nonzero(edge)[0]
+                w_b = self._crossing(
+                    lambda w, i=idx: self._asc_feasible(w, w_d[i])[0],
+                    lambda w, i=idx: (
+                        engine_model.wot_torque_nm(eng, w) - self.asc_engine_torque_nm(w, w_d[i])
+                    ),
+                    grid[idx, nb_c[idx]],
+                    grid[idx, k[idx]],
+                )
+                t_b = self.asc_engine_torque_nm(w_b, w_d[idx])
+                better = t_b > t_cap[idx]
+                w_cap[idx] = np.where(better, w_b, w_cap[idx])
+                t_cap[idx] = np.where(better, t_b, t_cap[idx])
+        use_cap = ~has
+        w_s = np.where(use_cap, w_cap, w_pick)
+        t_s = np.where(use_cap, t_cap, self.asc_engine_torque_nm(w_pick, w_d))
+        # A crossing of the request itself: the search leaves ~1e-13 N·m of excess.
+        close = ~use_cap & (np.abs(t_s - t_req) <= 1e-9 * np.maximum(1.0, np.abs(t_req)))
+        t_s = np.where(close, t_req, t_s)
+        return w_s, t_s, np.where(any_feas, t_cap, 0.0), any_feas
+
+    def _components_asc(self, d):
+        """Components of ``asc``: beta locked, A as a short-circuit slip coupling, or open."""
+        v = self.vehicle
+        eng = v.engine
+        pa = v.machine_a
+        need = np.asarray(d.shaft_torque_nm, dtype=float)
+        shape = need.shape
+        flat = need.ravel()
+        w_d = np.broadcast_to(d.shaft_speed_rad_s, shape).astype(float).ravel()
+        w_start = np.broadcast_to(self.pt.shaft_per_speed * d.speed_start_mps, shape).ravel()
+        t_b = -v.machine_b.damping_nm_s * w_d  # B unpowered: drag only
+        t_req = flat - t_b  # torque A's stator (or the lock) must pass to the shaft
+        idle = eng.idle_speed_rad_s
+        # Beta locked, as in ``direct``: the engine runs at the shaft speed.
+        runs = (w_start >= idle) & (w_d >= idle) & (w_d <= eng.max_speed_rad_s)
+        wot_l = np.where(runs, engine_model.wot_torque_nm(eng, w_d), 0.0)
+        motored = -engine_model.friction_torque_nm(eng, w_d)
+        # A slipping in short circuit.
+        w_s, t_s, t_cap, any_feas = self._asc_slip_point(w_d, t_req)
+        # Inverter open (no current, no torque): the engine idles against A's damping only.
+        w_open = np.full_like(w_d, idle)
+        t_open = pa.damping_nm_s * (w_open - w_d)
+        locked_ok = runs & (t_req <= wot_l)
+        slip = ~locked_ok & (t_req > 0.0) & any_feas & (~runs | (t_cap > wot_l))
+        locked = ~slip & runs
+        t_lock = np.clip(t_req, motored, wot_l)
+        w_e = np.where(slip, w_s, np.where(locked, w_d, w_open))
+        t_e = np.where(slip, t_s, np.where(locked, t_lock, t_open))
+        w_a = np.where(locked, 0.0, w_e - w_d)
+        t_a = np.where(locked, 0.0, -t_e)  # the lock, not A, carries the torque when locked
+        on = ~locked | (t_lock > motored + 1e-9)
+        cap_slip = np.where(any_feas, t_cap, t_open)
+        capacity = np.maximum(cap_slip, wot_l) + t_b
+        zero = np.zeros(flat.size)
+        out = {
+            "on": on, "w_e": w_e, "t_e": t_e, "t_e_shaft": t_e, "t_a": t_a, "w_a": w_a,
+            "a_elec": zero, "t_b": t_b, "b_elec": zero,
+            "t_brk": np.maximum(t_e + t_b - flat, 0.0), "capacity": capacity,
+            "flags": np.zeros(flat.size, dtype=np.int64),
+        }  # fmt: skip
+        return {k: x.reshape(shape) for k, x in out.items()}
+
     def _assemble(self, d, soc, dt, c, speed_ref) -> StepResult:
         """StepResult with every energy term; road terms from the EECVT step on ``d``."""
         v = self.vehicle
@@ -414,6 +592,49 @@ class FailedPowertrain:
             energy_battery_loss_j=full(b_loss) * dt,
             energy_accessory_j=full(acc * dt),
         )
+
+
+def _notes(cfg: Configuration, fp: FailedPowertrain, sig: dict, n: int, reset: bool) -> list:
+    """What the reconfiguration does and, where the trace was missed, why."""
+    notes = [f"failed: {', '.join(cfg.failed)}: {cfg.description}"]
+    if cfg.locks:
+        notes.append("locked: " + ", ".join(cfg.locks))
+    v = fp.vehicle
+    idle_mps = v.engine.idle_speed_rad_s / fp.pt.shaft_per_speed
+    if cfg.strategy == "asc":
+        w_pk, t_pk = short_circuit.short_circuit_peak(v.machine_a)
+        from_rest = float(fp._asc_slip_point(np.zeros(1), np.full(1, np.inf))[2][0])
+        notes.append(
+            "machine A in active short circuit (its inverter's zero vector, no DC power) is "
+            f"a slip coupling (at most {t_pk:.0f} N·m, at {w_pk:.0f} rad/s slip): below "
+            f"the idle shaft speed ({idle_mps:.1f} m/s) the engine slips against it, at "
+            f"stops it idles with the inverter open, above it beta locks"
+        )
+    n_short = int(np.count_nonzero(sig["flags"] & SHORTFALL))
+    if n_short:
+        err = float(np.max(np.abs(sig["speed_error_mps"])))
+        why = ""
+        if cfg.strategy == "direct":
+            why = (
+                "; the engine, rigidly coupled to the shaft, cannot run below its idle shaft "
+                f"speed ({idle_mps:.1f} m/s) and with machine A failed nothing can let it slip "
+                "(the architecture has no clutch), so the vehicle "
+                + (
+                    "cannot creep or idle at a stop (steps restart from the trace: shortfall=reset)"
+                    if reset
+                    else "cannot launch from rest"
+                )
+            )
+        elif cfg.strategy == "asc":
+            why = (
+                "; the engine's full-load torque through the shorted A allows at most "
+                f"{from_rest:.0f} N·m from rest, and the engine alone, locked, its full-load "
+                "torque at the shaft speed: less than the trace's hardest accelerations need"
+            )
+        notes.append(
+            f"{n_short} of {n} steps fell short of the trace (max speed error {err:.3g} m/s)" + why
+        )
+    return notes
 
 
 def run(spec):
@@ -538,26 +759,7 @@ def run(spec):
     sig["throttle"], sig["brake"] = np.maximum(u, 0.0), np.maximum(-u, 0.0)
     sig["time_s"] = np.array(cyc.time_s[1:])
     sig["speed_error_max_mps"] = np.abs(sig["speed_error_mps"])
-    notes = [f"failed: {', '.join(cfg.failed)}: {cfg.description}"]
-    if cfg.locks:
-        notes.append("locked: " + ", ".join(cfg.locks))
-    n_short = int(np.count_nonzero(sig["flags"] & SHORTFALL))
-    if n_short:
-        err = float(np.max(np.abs(sig["speed_error_mps"])))
-        notes.append(
-            f"{n_short} of {n} steps fell short of the trace (max speed error {err:.3g} m/s)"
-            + (
-                "; the engine coupled to the shaft cannot run below idle speed, so the "
-                + (
-                    "vehicle cannot launch from rest"
-                    if not reset
-                    else "vehicle cannot "
-                    "creep or idle at a stop (steps restart from the trace: shortfall=reset)"
-                )
-                if cfg.strategy in ("direct",)
-                else ""
-            )
-        )
+    notes = _notes(cfg, fp, sig, n, reset)
     if spec.mode == "forward":
         notes.append("failure modes are simulated backward-facing (catch-up on shortfall)")
     return make_trajectory(spec, sig, "quasi-static", notes)
