@@ -30,20 +30,22 @@ Reconfigurations (the locks are simple locking devices, not clutches, Section 3.
     alone (Eq. 3.17 with v = 0, Eq. 3.20), peaking at omega_e = R/L. The engine keeps
     running (without DC power A cannot crank it again): at a stop and while braking below
     the idle shaft speed the inverter opens all switches (no current once the DC-link
-    capacitor is charged, so no torque) and the engine idles; A's coupling torque at idle
-    slip exceeds the engine's full-load torque there, so it could not idle against the
-    short circuit. To drive below the idle shaft speed the engine runs at the lowest speed
-    >= idle where the coupling torque meets the request within its full-load torque, like a
-    fluid coupling; from rest that is on the falling side of the torque-slip curve, where the
-    engine's speed governor holds it. Where the least coupling torque available exceeds the
-    request (low speed, small request) the friction brakes take the excess, as a
-    torque-converter car creeps against its brakes. When the whole step is at or above the
-    idle shaft speed and the engine alone can meet the request, beta locks (a locking
-    device engages at zero slip: the engine's speed is brought down to the shaft's, a
-    transient outside this quasi-static model) and ``direct`` applies; beyond the engine's
-    locked full-load torque the coupling slips again if that gives more. A's slip power
-    ``T_E omega_A`` is its copper and core loss. B has no DC power either and only drags
-    (its own short circuit could only brake, which the friction brakes already do).
+    capacitor is charged, so no torque) and the engine idles (on sedan-ch3 the coupling
+    torque at idle slip, 148 N·m, exceeds the engine's full-load torque at idle, 108 N·m: it
+    could not idle against the short circuit). To drive below the idle shaft speed the
+    engine runs at the lowest speed >= idle where the coupling torque meets the request
+    within its full-load torque, like a fluid coupling; from rest that is on the falling
+    side of the torque-slip curve, where the engine's speed governor holds it. Where the
+    least coupling torque available exceeds the request (low speed, small request) the
+    friction brakes take the excess, as a torque-converter car creeps against its brakes.
+    When the step starts, and runs on average, at or above the idle shaft speed, beta locks
+    (a locking device engages at zero slip: the engine's speed is brought down to the
+    shaft's, a transient outside this quasi-static model) and ``direct`` applies, also where
+    the request exceeds the locked engine's full load (slipping would let the engine run
+    faster, where its full-load torque is higher, for a few N·m more at tens of kW of slip
+    loss in A). A's slip power ``T_E omega_A`` is its copper and core loss. B has no DC
+    power either and only drags (its own short circuit could only brake, which the friction
+    brakes already do).
 ``direct_b`` (A failed: 1-1-0-1) "lock beta, various ICE speed"
     As ``direct`` with B and the battery: a single-ratio parallel hybrid. The engine runs
     its optimal-line torque at the shaft speed (more, up to full load, if B cannot make up
@@ -105,9 +107,10 @@ TABLE_3_5: dict[tuple[int, int, int, int], tuple[str, str, tuple[str, ...]]] = {
 
 CHARGE_SPEED_MARGIN_RAD_S = 60.0  # ice_torque: engine over shaft speed while charging
 # asc: engine speeds searched between max(idle, omega_d) and the engine's top speed (3 rad/s
-# apart on sedan-ch3), then each crossing is bisected (to 3e-6 rad/s) and polished.
+# apart on sedan-ch3); each crossing is narrowed by sub-grids, then by secant steps.
 ASC_GRID = 193
-ASC_REFINE = 20
+ASC_SUBGRID = 48
+ASC_ROUNDS = 2
 
 
 @dataclass(frozen=True)
@@ -386,25 +389,39 @@ class FailedPowertrain:
         return t <= engine_model.wot_torque_nm(self.vehicle.engine, w_e), t
 
     @staticmethod
-    def _crossing(pred, fun, x_false, x_true):
-        """Point on the true side of a crossing of ``pred`` between two speeds (arrays).
+    def _crossing(pred, fun, x_false, x_true, *args):
+        """Point on the true side of a crossing of ``pred`` between two speeds.
 
-        ``ASC_REFINE`` bisections, then one secant step on ``fun`` (the smooth function
-        whose sign change ``pred`` marks) to float resolution, kept where ``pred`` holds.
+        ``pred(x, *args)`` and ``fun(x, *args)`` take per-row arrays (``args`` are given
+        one column more to evaluate a sub-grid); ``fun`` is the smooth function whose sign
+        change ``pred`` marks, positive on the true side. ``ASC_ROUNDS`` sub-grids of
+        ``ASC_SUBGRID`` points narrow the bracket, two secant steps on ``fun`` reach float
+        resolution; the root, or the root nudged 1e-11 rad/s to the true side, is kept
+        where ``pred`` holds there, else the bracket's true end.
         """
-        for _ in range(ASC_REFINE):
-            mid = 0.5 * (x_false + x_true)
-            ok = pred(mid)
-            x_true, x_false = np.where(ok, mid, x_true), np.where(ok, x_false, mid)
-        f_t, f_f = fun(x_true), fun(x_false)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            x = x_true - f_t * (x_true - x_false) / (f_t - f_f)
-        x = np.where(np.isfinite(x), np.clip(x, np.minimum(x_false, x_true),
-                                             np.maximum(x_false, x_true)), x_true)  # fmt: skip
-        # The root itself may fall on either side of ``pred``: then a nudge of 2^-20 of the
-        # remaining gap towards the true side.
-        nudged = x + (x_true - x) * 2.0**-20
-        return np.where(pred(x), x, np.where(pred(nudged), nudged, x_true))
+        rows = np.arange(x_true.size)
+        cols = [a[:, None] for a in args]
+        u = np.linspace(0.0, 1.0, ASC_SUBGRID)[None, :]
+        for _ in range(ASC_ROUNDS):
+            pts = x_false[:, None] + (x_true - x_false)[:, None] * u
+            ok = pred(pts, *cols)
+            ok[:, 0], ok[:, -1] = False, True  # the ends are known
+            k = np.argmax(ok, axis=1)
+            x_true, x_false = pts[rows, k], pts[rows, k - 1]
+        lo, hi = np.minimum(x_false, x_true), np.maximum(x_false, x_true)
+
+        def secant(xa, fa, xb, fb):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x = xa - fa * (xa - xb) / (fa - fb)
+            return np.where(np.isfinite(x), np.clip(x, lo, hi), xa)
+
+        f_t, f_f = fun(x_true, *args), fun(x_false, *args)
+        x1 = secant(x_true, f_t, x_false, f_f)
+        f1 = fun(x1, *args)
+        other_true = f1 <= 0.0  # x1 on the false side: pair it with the true end
+        x2 = secant(x1, f1, np.where(other_true, x_true, x_false), np.where(other_true, f_t, f_f))
+        nudged = np.clip(x2 + np.sign(x_true - x2) * 1e-11, lo, hi)
+        return np.where(pred(x2, *args), x2, np.where(pred(nudged, *args), nudged, x_true))
 
     def _asc_slip_point(self, w_d, t_req):
         """Slipping operating point of the short-circuit coupling (``asc``).
@@ -432,19 +449,26 @@ class FailedPowertrain:
         if np.any(inner):
             idx = np.nonzero(inner)[0]
 
-            def meets(w, i=idx):
-                ok, t = self._asc_feasible(w, w_d[i])
-                return ok & (t >= t_req[i])
+            def meets(w, wd, tr):
+                ok, t = self._asc_feasible(w, wd)
+                return ok & (t >= tr)
 
             # The crossing is the request's (T = t_req) where the grid point below it is
             # feasible, else the full-load curve's.
-            torque_side = feas[idx, j[idx] - 1]
+            def gap(w, wd, tr, ts):
+                t = self.asc_engine_torque_nm(w, wd)
+                return np.where(ts, t - tr, engine_model.wot_torque_nm(eng, w) - t)
 
-            def gap(w, i=idx, ts=torque_side):
-                t = self.asc_engine_torque_nm(w, w_d[i])
-                return np.where(ts, t - t_req[i], engine_model.wot_torque_nm(eng, w) - t)
-
-            w_pick[idx] = self._crossing(meets, gap, grid[idx, j[idx] - 1], grid[idx, j[idx]])
+            ts = feas[idx, j[idx] - 1]
+            w_pick[idx] = self._crossing(
+                lambda w, wd, tr, _ts: meets(w, wd, tr),
+                gap,
+                grid[idx, j[idx] - 1],
+                grid[idx, j[idx]],
+                w_d[idx],
+                t_req[idx],
+                ts,
+            )
         # Capacity: the best feasible grid point; where no grid point meets the request, it
         # is refined towards an infeasible neighbour (where the coupling torque meets the
         # full-load curve), since only there does its precision matter.
@@ -457,12 +481,13 @@ class FailedPowertrain:
             if np.any(edge):
                 idx = np.nonzero(edge)[0]
                 w_b = self._crossing(
-                    lambda w, i=idx: self._asc_feasible(w, w_d[i])[0],
-                    lambda w, i=idx: (
-                        engine_model.wot_torque_nm(eng, w) - self.asc_engine_torque_nm(w, w_d[i])
+                    lambda w, wd: self._asc_feasible(w, wd)[0],
+                    lambda w, wd: (
+                        engine_model.wot_torque_nm(eng, w) - self.asc_engine_torque_nm(w, wd)
                     ),
                     grid[idx, nb_c[idx]],
                     grid[idx, k[idx]],
+                    w_d[idx],
                 )
                 t_b = self.asc_engine_torque_nm(w_b, w_d[idx])
                 better = t_b > t_cap[idx]
@@ -493,14 +518,20 @@ class FailedPowertrain:
         runs = (w_start >= idle) & (w_d >= idle) & (w_d <= eng.max_speed_rad_s)
         wot_l = np.where(runs, engine_model.wot_torque_nm(eng, w_d), 0.0)
         motored = -engine_model.friction_torque_nm(eng, w_d)
-        # A slipping in short circuit.
-        w_s, t_s, t_cap, any_feas = self._asc_slip_point(w_d, t_req)
+        # A slipping in short circuit, searched only where the locked engine cannot run.
+        w_s, t_s, t_cap = np.zeros_like(w_d), np.zeros_like(w_d), np.zeros_like(w_d)
+        any_feas = np.zeros(w_d.shape, dtype=bool)
+        need_slip = np.nonzero(~runs & (t_req > 0.0))[0]
+        if need_slip.size:
+            i = need_slip
+            w_s[i], t_s[i], t_cap[i], any_feas[i] = self._asc_slip_point(w_d[i], t_req[i])
         # Inverter open (no current, no torque): the engine idles against A's damping only.
         w_open = np.full_like(w_d, idle)
         t_open = pa.damping_nm_s * (w_open - w_d)
-        locked_ok = runs & (t_req <= wot_l)
-        slip = ~locked_ok & (t_req > 0.0) & any_feas & (~runs | (t_cap > wot_l))
-        locked = ~slip & runs
+        # Slipping only where the locked engine cannot run: at speed it could pass a little
+        # more torque (its full load rises with speed) but at tens of kW of slip loss in A.
+        slip = ~runs & (t_req > 0.0) & any_feas
+        locked = runs
         t_lock = np.clip(t_req, motored, wot_l)
         w_e = np.where(slip, w_s, np.where(locked, w_d, w_open))
         t_e = np.where(slip, t_s, np.where(locked, t_lock, t_open))
@@ -508,7 +539,7 @@ class FailedPowertrain:
         t_a = np.where(locked, 0.0, -t_e)  # the lock, not A, carries the torque when locked
         on = ~locked | (t_lock > motored + 1e-9)
         cap_slip = np.where(any_feas, t_cap, t_open)
-        capacity = np.maximum(cap_slip, wot_l) + t_b
+        capacity = np.where(runs, wot_l, cap_slip) + t_b
         zero = np.zeros(flat.size)
         out = {
             "on": on, "w_e": w_e, "t_e": t_e, "t_e_shaft": t_e, "t_a": t_a, "w_a": w_a,
