@@ -250,6 +250,16 @@ class FailedPowertrain:
             v1[idx] = lo
             d = self.pt.demand(d.speed_start_mps, v1, dt_s, d.grade, d.drag_reduction)
             comps = self._components(d, soc, charging, dt_s)
+        # A motored engine coupled to a shaft that stops within the step: its friction
+        # acts only until the stop, i.e. it takes just the torque that stops the vehicle
+        # (the quasi-static step would otherwise brake past zero speed and lose the excess
+        # from the ledger).
+        stop = (np.asarray(d.speed_end_mps) <= 0.0) & (comps["t_e"] < 0.0)
+        stop &= comps["t_e_shaft"] + comps["t_b"] < d.shaft_torque_nm
+        if np.any(stop):
+            t_stop = np.minimum(d.shaft_torque_nm - comps["t_b"], 0.0)
+            comps["t_e"] = np.where(stop, t_stop, comps["t_e"])
+            comps["t_e_shaft"] = np.where(stop, t_stop, comps["t_e_shaft"])
         # What cannot move (the engine alone below idle speed, at rest) is held by the
         # brakes; B (or the drag) then balances the shaft exactly.
         comps["t_brk"] = np.maximum(comps["t_e_shaft"] + comps["t_b"] - d.shaft_torque_nm, 0.0)
