@@ -255,7 +255,7 @@ class FailedPowertrain:
         # (the quasi-static step would otherwise brake past zero speed and lose the excess
         # from the ledger).
         stop = (np.asarray(d.speed_end_mps) <= 0.0) & (comps["t_e"] < 0.0)
-        stop &= comps["t_e_shaft"] + comps["t_b"] < d.shaft_torque_nm
+        stop &= (comps["w_a"] == 0.0) & (comps["t_e_shaft"] + comps["t_b"] < d.shaft_torque_nm)
         if np.any(stop):
             t_stop = np.minimum(d.shaft_torque_nm - comps["t_b"], 0.0)
             comps["t_e"] = np.where(stop, t_stop, comps["t_e"])
@@ -499,10 +499,10 @@ class FailedPowertrain:
                     grid[idx, k[idx]],
                     w_d[idx],
                 )
-                t_b = self.asc_engine_torque_nm(w_b, w_d[idx])
-                better = t_b > t_cap[idx]
+                t_edge = self.asc_engine_torque_nm(w_b, w_d[idx])
+                better = t_edge > t_cap[idx]
                 w_cap[idx] = np.where(better, w_b, w_cap[idx])
-                t_cap[idx] = np.where(better, t_b, t_cap[idx])
+                t_cap[idx] = np.where(better, t_edge, t_cap[idx])
         use_cap = ~has
         w_s = np.where(use_cap, w_cap, w_pick)
         t_s = np.where(use_cap, t_cap, self.asc_engine_torque_nm(w_pick, w_d))
