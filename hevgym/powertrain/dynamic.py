@@ -71,7 +71,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 
 from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError, check_range
@@ -91,6 +90,11 @@ IA = 11  # i_d, i_q, z_d, z_q of machine A
 IB = 15  # the same for machine B
 N_STATE = 19
 N_FOH = 4  # engine torque, i_q* of A, i_q* of B, friction-brake torque
+# Copies of the state integrated side by side with the same matrices and slow commands:
+# 0 the model (B cancels the ripple), 1 B without the cancellation, 2 no engine ripple at all
+# (what 0 and 1 would do without the ripple, so their difference from 2 is exactly the
+# ripple's response, the model being linear in its inputs between controller updates).
+N_ROWS = 3
 
 MODE_DRIVE, MODE_REGEN, MODE_LOCKED = 0, 1, 2
 
@@ -578,7 +582,7 @@ class DynamicStepper:
         kp_d, ki_d = ctl.driver_kp_s_per_m, ctl.driver_ki_per_m
 
         # State: row 0 with B's ripple cancellation, row 1 without (same slow commands).
-        x = np.zeros((2, N_STATE))
+        x = np.zeros((N_ROWS, N_STATE))
         x[:, W_D] = speed_initial_mps / ratio
         x[:, W_AS] = x[:, W_B] = x[:, W_D]
         # Pre-charge the B integrator so its current starts at zero without a transient.
@@ -784,6 +788,7 @@ class DynamicStepper:
         f_grade = np.zeros(nj)
         td0 = np.empty((nj, n_sub + 1))
         td1 = np.empty((nj, n_sub + 1))
+        td2 = np.empty((nj, n_sub + 1))
         brake_extra = 0.0
         steady = True
         req_sum = err_max = 0.0
@@ -905,10 +910,14 @@ class DynamicStepper:
             # The reference copy: A passes the ripple on, B does not cancel it.
             u1[:, 1] = (ta - rip) / kt_a
             u1[:, 2] = tb / kt_b
+            # The ripple-free copy: the same slow commands without any ripple.
+            u2 = u1.copy()
+            u2[:, 0] = tm
+            u2[:, 1] = ta / kt_a
             we_a = pa * float(x0[W_AR] - x0[W_AS])
             we_b = pb * float(x0[W_B])
             _, g0t, g1t, gc, powers = lm.discrete(we_a, we_b, mode)
-            uu = np.stack([u0, u1])
+            uu = np.stack([u0, u1, u2])
             g = uu[:, :-1] @ g0t + (uu[:, 1:] - uu[:, :-1]) @ g1t + load * gc
             xx = lm.propagate(x, g, powers)
             # Saturation check on the PI output (row 0), exact with the duty cycles.
@@ -925,7 +934,7 @@ class DynamicStepper:
                     sat = sat or bool(np.any(s))
             if sat:
                 n_sat += 1
-                xx = _saturated_interval(lm, x, u0, u1, load, mode, we_a, we_b, v_bus, cfg)
+                xx = _saturated_interval(lm, x, uu, load, mode, we_a, we_b, v_bus, cfg)
             x = xx[:, -1].copy()
             # Downstream may not roll backwards under the brakes.
             if not locked and x[0, W_D] < 0.0 and t_brk > 0.0:
@@ -950,6 +959,7 @@ class DynamicStepper:
             f_roll[jj], f_aero[jj], f_grade[jj] = fr, fa, fg
             td0[jj] = k3 * xx[0, :, D3] + c3 * (xx[0, :, W_B] - xx[0, :, W_D])
             td1[jj] = k3 * xx[1, :, D3] + c3 * (xx[1, :, W_B] - xx[1, :, W_D])
+            td2[jj] = k3 * xx[2, :, D3] + c3 * (xx[2, :, W_B] - xx[2, :, W_D])
             rec["time_s"][jj] = t_start + dtc * (jj + 1)
             rec["b_torque_nm"][jj] = kt_b * xx[0, -1, IB + 1]
             rec["b_torque_no_cancel_nm"][jj] = kt_b * xx[1, -1, IB + 1]
@@ -1063,7 +1073,7 @@ class DynamicStepper:
         if steady and on_k:
             period = 2.0 * np.pi / (order * max(w_k, 1.0))
             nwin = max(round(period / h), 2)
-            for td, acc in ((td0, 0), (td1, 1)):
+            for td, acc in ((td0 - td2, 0), (td1 - td2, 1)):
                 sig = np.concatenate([td[:, :-1].ravel(), td[-1:, -1]])
                 if sig.size <= 2 * nwin:
                     continue
@@ -1163,7 +1173,9 @@ def run_dynamic(
         )
     dtc = cfg.dt_control_s
 
-    # Trace: PCHIP-smoothed speed (C1) at every controller instant; feed-forward torque.
+    # Trace: the cycle's samples joined by straight lines (constant acceleration over each
+    # cycle step, as the quasi-static step and the forward driver of hevgym.sim assume) at
+    # every controller instant; feed-forward torque.
     n_int = int(per_step.sum())
     t_int = cycle.time_s[0] + dtc * np.arange(n_int + 1)
     # Times are rebuilt from step boundaries so non-uniform cycles stay aligned.
@@ -1171,7 +1183,7 @@ def run_dynamic(
     for k in range(n_steps):
         t_int[bounds[k] : bounds[k + 1]] = cycle.time_s[k] + dtc * np.arange(per_step[k])
     t_int[-1] = cycle.time_s[-1]
-    v_ref = np.maximum(PchipInterpolator(cycle.time_s, cycle.speed_mps)(t_int), 0.0)
+    v_ref = np.maximum(np.interp(t_int, cycle.time_s, cycle.speed_mps), 0.0)
     stepper = DynamicStepper(vehicle, cfg, soc0, speed_initial_mps=float(v_ref[0]))
     step_of = np.repeat(np.arange(n_steps), per_step)
     grade_int = cycle.grade[step_of]
@@ -1272,7 +1284,7 @@ def _b_window(v: VehicleParams, w_d, w_a, engine_torque_nm: float, soc: float, v
     return lo, np.maximum(hi, lo)
 
 
-def _saturated_interval(lm: LinearModel, x, u0, u1, load, mode, we_a, we_b, v_bus, cfg):
+def _saturated_interval(lm: LinearModel, x, uu, load, mode, we_a, we_b, v_bus, cfg):
     """Re-integrate one controller interval with the saturating averaged inverter.
 
     Sub-steps of ``dt_mech_s / saturation_substeps`` (about 20 us, a PWM half-period) with
@@ -1281,26 +1293,25 @@ def _saturated_interval(lm: LinearModel, x, u0, u1, load, mode, we_a, we_b, v_bu
     do not integrate while their bridge saturates (anti-windup). The discrete loop gain
     ``k_p tau / L`` stays below 1.
     """
-    n_sub = u0.shape[0] - 1
+    rows, n_sub = uu.shape[0], uu.shape[1] - 1
     m = cfg.saturation_substeps
     tau = cfg.dt_mech_s / m
     phit, gt = lm.open_loop(we_a, we_b, mode, tau)
     v = lm.vehicle
-    xx = np.empty((2, n_sub + 1, N_STATE))
+    xx = np.empty((rows, n_sub + 1, N_STATE))
     xx[:, 0] = x
     xc = x.copy()
-    uu = np.stack([u0, u1])  # (2, n_sub+1, N_FOH)
     # Both machines at once: columns (A, B) of the current, integrator and angle states.
     cd, cq, czd, czq = [IA, IB], [IA + 1, IB + 1], [IA + 2, IB + 2], [IA + 3, IB + 3]
     kp = np.array([lm.gains_a.kp_ohm, lm.gains_b.kp_ohm])
     ki = np.array([lm.gains_a.ki_ohm_per_s, lm.gains_b.ki_ohm_per_s])
     pole_pairs = np.array([0.5 * v.machine_a.poles, 0.5 * v.machine_b.poles])
-    inp = np.empty((2, 6))
+    inp = np.empty((rows, 6))
     for i in range(n_sub):
         for s in range(m):
             f = s / m
-            u = uu[:, i] + (uu[:, i + 1] - uu[:, i]) * f  # (2, N_FOH)
-            icmd = u[:, 1:3]  # i_q* of A and B, shape (2 rows, 2 machines)
+            u = uu[:, i] + (uu[:, i + 1] - uu[:, i]) * f  # (rows, N_FOH)
+            icmd = u[:, 1:3]  # i_q* of A and B, shape (rows, 2 machines)
             i_d, i_q = xc[:, cd], xc[:, cq]
             vd = -kp * i_d + ki * xc[:, czd]  # Eq. 3.18-3.19 PI, i_d* = 0
             vq = kp * (icmd - i_q) + ki * xc[:, czq]

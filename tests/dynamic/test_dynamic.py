@@ -180,7 +180,7 @@ def test_substepped_inverter_path_agrees_with_exact_discretisation_when_unsatura
     we_a = 4.0 * 200.0
     _, g0, g1, _, powers = lm.discrete(we_a, 0.0, dyn.MODE_LOCKED)
     exact = lm.propagate(x, u[:, :-1] @ g0 + (u[:, 1:] - u[:, :-1]) @ g1, powers)
-    sub = dyn._saturated_interval(lm, x, u[0], u[1], 0.0, dyn.MODE_LOCKED, we_a, 0.0, 330.0, cfg)
+    sub = dyn._saturated_interval(lm, x, u, 0.0, dyn.MODE_LOCKED, we_a, 0.0, 330.0, cfg)
     # The sub-stepped loop (ZOH at ~20 us) misses part of the first 0.25 ms overshoot of
     # the continuous loop and its slow tail; after 2 ms both agree closely.
     for col, scale in ((dyn.IA + 1, 170.0), (dyn.IB + 1, 85.0), (dyn.W_E, 200.0)):
