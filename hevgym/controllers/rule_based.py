@@ -126,6 +126,17 @@ class MultiStateController:
         rest = (np.abs(v) <= REST_SPEED_MPS) & (np.abs(t) <= REST_TORQUE_NM)
         return np.where(rest, REST, state)
 
+    def calls_for_boost(self, speed_mps: float, request_nm: float) -> bool:
+        """Whether a speed and request select boost in the normal mode (Table 3.4, scalar).
+
+        The same rule as :meth:`normal_state` for one point, without array overhead: the
+        dynamic model asks it at every controller interval.
+        """
+        p = self.params
+        return request_nm > p.torque_high_nm or (
+            request_nm >= p.torque_low_nm and speed_mps >= p.speed_threshold_mps
+        )
+
     def states(self, mode: int, speed_mps: ArrayLike, request_nm: ArrayLike) -> np.ndarray:
         """Controller state for each step in one mode (vectorised)."""
         shape = np.broadcast_shapes(np.shape(speed_mps), np.shape(request_nm))

@@ -67,11 +67,13 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
+from hevgym.controllers.rule_based import BOOST, MODE_NORMAL, MultiStateController
 from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError, check_range
 from hevgym.params import VehicleParams
@@ -80,6 +82,7 @@ from hevgym.physics import engine as engine_model
 from hevgym.physics import machine as machine_model
 from hevgym.physics import road as road_model
 from hevgym.physics.ledger import EnergyLedger
+from hevgym.powertrain import eecvt as eecvt_model
 from hevgym.powertrain import foc
 from hevgym.powertrain.dynamic_schedule import Schedule, quasi_static_run
 from hevgym.powertrain.eecvt import EECVT
@@ -97,6 +100,10 @@ N_FOH = 4  # engine torque, i_q* of A, i_q* of B, friction-brake torque
 N_ROWS = 3
 
 MODE_DRIVE, MODE_REGEN, MODE_LOCKED = 0, 1, 2
+# Limits of the quasi-static step that set the engine point the dynamic model is given.
+ENGINE_LIMIT_FLAGS = (
+    eecvt_model.ENGINE_CLIPPED | eecvt_model.ENGINE_DERATED | eecvt_model.A_TORQUE_LIMIT
+)
 
 
 @dataclass(frozen=True)
@@ -668,6 +675,37 @@ class DynamicStepper:
         self.e_mech_prev = e_mech_prev
         self.pt = pt
 
+    @property
+    def speed_mps(self) -> float:
+        """Vehicle speed now [m/s] (the downstream shaft's)."""
+        return float(self.x[0, W_D]) * self.ratio
+
+    def resolve_engine_command(
+        self,
+        speed_end_mps: float,
+        dt_s: float,
+        engine_on: bool,
+        engine_speed_rad_s: float,
+        engine_torque_nm: float,
+        grade: float = 0.0,
+    ) -> tuple[bool, float, float, int]:
+        """The engine point the powertrain's limits allow for a command over the next step.
+
+        The quasi-static step (:meth:`hevgym.powertrain.eecvt.EECVT.step`) from the present
+        speed and SOC to ``speed_end_mps`` applies the engine envelope (Eq. 5.3), A's torque
+        cap and the battery's charge window, exactly as the engine schedule of a quasi-static
+        run records them. Returns (on, speed [rad/s], torque [N·m], the step's limit flags).
+        """
+        d = self.pt.demand(self.speed_mps, float(speed_end_mps), float(dt_s), float(grade))
+        r = self.pt.step(
+            d, self.soc, bool(engine_on), float(engine_speed_rad_s), float(engine_torque_nm),
+            float(dt_s),
+        )  # fmt: skip
+        return (
+            bool(r.engine_on), float(r.engine_speed_rad_s), float(r.engine_torque_nm),
+            int(r.flags),
+        )  # fmt: skip
+
     def step(
         self,
         speed_start_mps: float,
@@ -677,16 +715,26 @@ class DynamicStepper:
         engine_speed_rad_s: float,
         engine_torque_nm: float,
         grade: float = 0.0,
+        resolve: bool = False,
     ) -> dict[str, float]:
         """Drive one step of the trace (linear in time) under an engine command.
 
-        ``dt_s`` must be a multiple of ``config.dt_control_s``. Returns the step's signals
+        ``dt_s`` must be a multiple of ``config.dt_control_s``. With ``resolve`` the command
+        is first limited as :meth:`resolve_engine_command` does (for a raw command, e.g. an
+        agent's action); a replayed schedule is already limited. Returns the step's signals
         under the :class:`hevgym.powertrain.eecvt.StepResult` names (energies over the
-        step, SOC and speed at its end) plus ``ripple_rms_nm`` where measured.
+        step, SOC and speed at its end; ``flags`` holds the engine limits applied) plus
+        ``ripple_rms_nm`` where measured.
         """
         n = round(float(dt_s) / self.dtc)
         if n < 1 or abs(n * self.dtc - float(dt_s)) > 1e-9:
             raise ConfigError(f"dt_s={dt_s!r} must be a multiple of dt_control_s={self.dtc:g}")
+        flags = 0
+        if resolve:
+            engine_on, engine_speed_rad_s, engine_torque_nm, qs_flags = self.resolve_engine_command(
+                speed_end_mps, dt_s, engine_on, engine_speed_rad_s, engine_torque_nm, grade
+            )
+            flags = qs_flags & ENGINE_LIMIT_FLAGS
         v_ref = np.maximum(np.linspace(float(speed_start_mps), float(speed_end_mps), n + 1), 0.0)
         dem = self.pt.demand(v_ref[:-1], v_ref[1:], self.dtc, grade)
         t_ff = np.asarray(dem.shaft_torque_nm, dtype=float)
@@ -694,6 +742,7 @@ class DynamicStepper:
             v_ref, t_ff, dt_s, grade, engine_on, engine_speed_rad_s, engine_torque_nm,
             float(speed_end_mps),
         )  # fmt: skip
+        o["flags"] = flags
         return o
 
     def advance(
@@ -707,12 +756,17 @@ class DynamicStepper:
         engine_torque: float,
         speed_ref_end: float,
         t_start: float = 0.0,
+        boost: tuple[Callable[[float, float], bool], float, float] | None = None,
     ) -> tuple[dict[str, float], dict[str, np.ndarray], list[np.ndarray]]:
         """Advance one cycle step of ``len(t_ff)`` controller intervals.
 
         ``v_ref`` holds the reference speed at the ``len(t_ff) + 1`` controller instants,
-        ``t_ff`` the trace's feed-forward shaft torque per interval. Returns the step's
-        signals (StepResult names), per-interval records (interval-end values) and the
+        ``t_ff`` the trace's feed-forward shaft torque per interval. ``boost`` =
+        ``(calls_for_boost(speed, request), speed, torque)``: while the engine is off, the
+        rule is asked at every controller interval with the vehicle's speed and the driver's
+        request; once it answers true the engine is started for the point given (the
+        multi-state controller's boost, Table 3.4) and ``o["boosted"]`` is 1. Returns the
+        step's signals (StepResult names), per-interval records (interval-end values) and the
         detail rows inside ``config.detail_window_s``.
         """
         cfg = self.cfg
@@ -799,6 +853,7 @@ class DynamicStepper:
         lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, float(engine_torque), soc, v_bus)
         a_env = float(machine_model.max_torque_nm(ma, wa_pair[0]))
         on_k, w_k, tq_k = bool(engine_on), float(engine_speed), float(engine_torque)
+        boosted = False
         for jj in range(nj):
             x0 = x[0]
             wd = float(x0[W_D])
@@ -819,6 +874,14 @@ class DynamicStepper:
             t_dr = 0.0 if locked else float(t_ff[jj]) + t_cap * u_fb
             req_sum += t_dr
             err_max = max(err_max, abs(err))
+            if boost is not None and not on_k and not locked and boost[0](speed, t_dr):
+                # The driver's request calls for boost: start the engine for the rest of the
+                # step; B's window and A's envelope follow the new engine point.
+                on_k, w_k, tq_k = True, float(boost[1]), float(boost[2])
+                boosted = True
+                wa_pair = w_k - wd_pair
+                lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, tq_k, soc, v_bus)
+                a_env = float(machine_model.max_torque_nm(ma, wa_pair[0]))
             # Engine state machine (start by A, fuel once at speed, stop by A).
             w_e = float(x0[W_E])
             w_target = w_k if on_k else 0.0
@@ -1047,6 +1110,10 @@ class DynamicStepper:
         o["battery_voltage_v"] = integ(batt.terminal_voltage_v) / dur
         o["soc"] = soc_new
         o["flags"] = 0
+        o["boosted"] = float(boosted)
+        o["engine_command_on"] = float(on_k)
+        o["engine_command_speed_rad_s"] = w_k
+        o["engine_command_torque_nm"] = tq_k
         o["request_nm"] = req_sum / nj
         u_req = min(max(o["request_nm"] / t_cap, -1.0), 1.0)  # Eq. 3.27-3.29 read back
         o["throttle"] = max(u_req, 0.0)
@@ -1119,10 +1186,11 @@ def run_dynamic(
     cycle: DriveCycle,
     schedule: Schedule | None = None,
     *,
+    controller: str = "replay",
     config: DynamicConfig | None = None,
     soc_initial: float | None = None,
 ) -> DynamicResult:
-    """Simulate the dynamic EECVT over a drive cycle under an engine schedule.
+    """Simulate the dynamic EECVT over a drive cycle under an engine schedule or controller.
 
     Parameters
     ----------
@@ -1131,8 +1199,19 @@ def run_dynamic(
     cycle
         Drive cycle; every interval must be a multiple of ``config.dt_control_s``.
     schedule
-        Engine on/off and operating point per cycle interval. When None it is taken from a
-        quasi-static run (:func:`hevgym.powertrain.dynamic_schedule.quasi_static_run`).
+        ``controller="replay"``: engine on/off and operating point per cycle interval. When
+        None it is taken from a quasi-static run
+        (:func:`hevgym.powertrain.dynamic_schedule.quasi_static_run`).
+    controller
+        ``"replay"``: follow ``schedule``. ``"rule"``: the multi-state controller of
+        Section 3.3.2 (:class:`hevgym.controllers.rule_based.MultiStateController`) decides
+        inside the dynamic loop, from the dynamic model's own state: at the start of each
+        cycle step from the vehicle's speed and the driver's mean request over the last
+        step (as the forward-facing quasi-static run does), at every controller interval
+        whether the driver's request calls for boost, and after each step its SOC
+        hysteresis from the dynamic SOC. The engine point is limited as
+        :meth:`DynamicStepper.resolve_engine_command` describes. ``steps`` then also holds
+        ``state`` and ``soc_mode``, and ``schedule`` the commands it gave.
     config
         Integration and control settings (:class:`DynamicConfig`).
     soc_initial
@@ -1157,9 +1236,20 @@ def run_dynamic(
     start_wall = time.perf_counter()
     cfg = DynamicConfig() if config is None else config
     soc0 = float(vehicle.soc_initial if soc_initial is None else soc_initial)
-    if schedule is None:
-        schedule = quasi_static_run(vehicle, cycle, soc0).schedule
     n_steps = cycle.n_steps
+    if controller not in ("replay", "rule"):
+        raise ConfigError(f"controller={controller!r} is not one of 'replay', 'rule'")
+    if controller == "rule":
+        if schedule is not None:
+            raise ConfigError("controller='rule' decides the engine itself: give schedule=None")
+        # Filled in as the controller decides.
+        schedule = Schedule(np.zeros(n_steps, bool), np.zeros(n_steps), np.zeros(n_steps))
+        rule = MultiStateController(vehicle)
+        rule.reset(soc0)
+    else:
+        rule = None
+        if schedule is None:
+            schedule = quasi_static_run(vehicle, cycle, soc0).schedule
     for name, arr in zip(Schedule._fields, schedule, strict=True):
         if np.shape(arr) != (n_steps,):
             raise ConfigError(
@@ -1198,13 +1288,39 @@ def run_dynamic(
     trace["soc_initial"] = np.array([soc0])
     step_rms = np.full((2, n_steps), np.nan)
     detail_rows: list[np.ndarray] = []
+    if rule is not None:
+        out["state"] = np.zeros(n_steps, dtype=int)
+        out["soc_mode"] = np.zeros(n_steps, dtype=int)
+        request = 0.0
     for k in range(n_steps):
         a, b = bounds[k], bounds[k + 1]
+        boost = None
+        dt_k, grade_k, v_end = float(dt_steps[k]), float(cycle.grade[k]), float(v_ref[b])
+        if rule is not None:
+            mode = rule.mode
+            state, on, w, t = rule.decide(stepper.speed_mps, request)
+            if on:
+                on, w, t, _ = stepper.resolve_engine_command(v_end, dt_k, on, w, t, grade_k)
+            if mode == MODE_NORMAL and state != BOOST:
+                _, w_b, t_b = rule.engine_command(BOOST)
+                _, w_b, t_b, _ = stepper.resolve_engine_command(
+                    v_end, dt_k, True, float(w_b), float(t_b), grade_k
+                )
+                boost = (rule.calls_for_boost, w_b, t_b)
+        else:
+            on, w, t = bool(sched_on[k]), float(sched_w[k]), float(sched_t[k])
         o, rec, rows = stepper.advance(
-            v_ref[a : b + 1], t_ff[a:b], float(dt_steps[k]), float(cycle.grade[k]),
-            bool(sched_on[k]), float(sched_w[k]), float(sched_t[k]),
-            float(cycle.speed_mps[k + 1]), t_start=float(cycle.time_s[k]),
+            v_ref[a : b + 1], t_ff[a:b], dt_k, grade_k, on, w, t,
+            float(cycle.speed_mps[k + 1]), t_start=float(cycle.time_s[k]), boost=boost,
         )  # fmt: skip
+        if rule is not None:
+            out["state"][k] = BOOST if o["boosted"] else state
+            out["soc_mode"][k] = mode
+            sched_on[k] = bool(o["engine_command_on"])
+            sched_w[k] = o["engine_command_speed_rad_s"]
+            sched_t[k] = o["engine_command_torque_nm"]
+            request = o["request_nm"]
+            rule.observe_soc(o["soc"])
         for f in STEP_SIGNALS:
             out[f][k] = o[f]
         step_rms[0, k] = o.get("ripple_rms_nm", np.nan)
@@ -1333,17 +1449,19 @@ def _saturated_interval(lm: LinearModel, x, uu, load, mode, we_a, we_b, v_bus, c
 # --- hevgym.simulate(..., fidelity="dynamic") ----------------------------------------------
 
 _SIM_OPTIONS = ("driver_substep_s", "driver_capacity", "soc_tolerance", "shortfall")
+ENGINE_SCHEDULES = ("rule", "replay")
 
 
 def run_for_sim(spec: Any) -> Any:
     """Runner of :func:`hevgym.sim.simulate` for ``fidelity="dynamic"``.
 
-    The engine schedule is the rule-based controller's, replayed from the quasi-static run
-    of the same :class:`hevgym.sim.SimSpec` (its on/off decisions, speeds and torques per
-    step, and its ``state`` and ``mode`` signals). Options named like
-    :class:`DynamicConfig` fields configure the dynamic model; the quasi-static options are
-    passed to the schedule run. The Trajectory gets ``torque_ripple_reduction`` as an
-    attribute and in its notes.
+    Option ``engine_schedule``: ``"rule"`` (default) runs the multi-state controller of
+    Section 3.3.2 inside the dynamic loop (``run_dynamic(..., controller="rule")``);
+    ``"replay"`` replays the engine decisions of the quasi-static rule-based run of the same
+    :class:`hevgym.sim.SimSpec` (its on/off decisions, speeds and torques per step, and its
+    ``state`` and ``soc_mode`` signals; ``mode`` and the quasi-static options select that
+    run). Options named like :class:`DynamicConfig` fields configure the dynamic model. The
+    Trajectory gets ``torque_ripple_reduction`` as an attribute and in its notes.
     """
     import dataclasses as dc
 
@@ -1355,29 +1473,43 @@ def run_for_sim(spec: Any) -> Any:
             "powertrain only; use fidelity='quasi-static' for failure modes"
         )
     dyn_keys = {f.name for f in dc.fields(DynamicConfig)}
-    unknown = sorted(set(spec.options) - dyn_keys - set(_SIM_OPTIONS))
+    known = dyn_keys | set(_SIM_OPTIONS) | {"engine_schedule"}
+    unknown = sorted(set(spec.options) - known)
     if unknown:
         raise TypeError(f"simulate(fidelity='dynamic') got unexpected keyword(s) {unknown}")
+    how = spec.options.get("engine_schedule", "rule")
+    if how not in ENGINE_SCHEDULES:
+        raise ConfigError(f"engine_schedule={how!r} is not one of {list(ENGINE_SCHEDULES)}")
     cfg = DynamicConfig(**{k: v for k, v in spec.options.items() if k in dyn_keys})
-    qs_opts = {k: v for k, v in spec.options.items() if k in _SIM_OPTIONS}
-    qs_spec = dc.replace(spec, options=qs_opts)
-    qs = sim.run_backward(qs_spec) if spec.mode == "backward" else sim.run_forward(qs_spec)
-    sig = qs.signals
-    sched = Schedule(
-        np.asarray(sig["engine_on"], dtype=bool),
-        np.asarray(sig["engine_speed_rad_s"], dtype=float),
-        np.asarray(sig["engine_torque_nm"], dtype=float),
-    )
-    r = run_dynamic(spec.vehicle, spec.cycle, sched, config=cfg, soc_initial=spec.soc_initial)
-    signals = dict(r.steps)
+    if how == "rule":
+        if spec.mode != "forward":
+            raise ConfigError(
+                f"mode={spec.mode!r}: fidelity='dynamic' with engine_schedule='rule' drives "
+                "the trace with its own PI driver (forward-facing); mode='backward' only "
+                "selects the quasi-static run that engine_schedule='replay' replays"
+            )
+        r = run_dynamic(spec.vehicle, spec.cycle, controller="rule", config=cfg,
+                        soc_initial=spec.soc_initial)  # fmt: skip
+        signals = dict(r.steps)
+        note = "multi-state rule-based controller (Section 3.3.2) inside the dynamic loop"
+    else:
+        qs_opts = {k: v for k, v in spec.options.items() if k in _SIM_OPTIONS}
+        qs_spec = dc.replace(spec, options=qs_opts)
+        qs = sim.run_backward(qs_spec) if spec.mode == "backward" else sim.run_forward(qs_spec)
+        sig = qs.signals
+        sched = Schedule(
+            np.asarray(sig["engine_on"], dtype=bool),
+            np.asarray(sig["engine_speed_rad_s"], dtype=float),
+            np.asarray(sig["engine_torque_nm"], dtype=float),
+        )
+        r = run_dynamic(spec.vehicle, spec.cycle, sched, config=cfg, soc_initial=spec.soc_initial)
+        signals = dict(r.steps)
+        for name, values in sig.items():  # the replayed controller's labels (state, mode, ...)
+            if name not in signals and name not in ("distance_m", "fuel_cumulative_g"):
+                signals[name] = np.asarray(values).copy()
+        note = "engine schedule replayed from the quasi-static rule-based run"
     signals["time_s"] = spec.cycle.time_s[1:].copy()
-    for name, values in sig.items():  # the replayed controller's labels (state, mode, ...)
-        if name not in signals and name not in ("distance_m", "fuel_cumulative_g"):
-            signals[name] = np.asarray(values).copy()
-    notes = [
-        f"torque_ripple_reduction={r.torque_ripple_reduction:.6f}",
-        "engine schedule replayed from the quasi-static rule-based run",
-    ]
+    notes = [f"torque_ripple_reduction={r.torque_ripple_reduction:.6f}", note]
     traj = sim.make_trajectory(spec, signals, "dynamic", notes)
     traj.torque_ripple_reduction = r.torque_ripple_reduction
     traj.dynamic_result = r
