@@ -186,12 +186,10 @@ def make_config(
     check_range("dt_s", dt_s, 1e-3, 60.0)
     dt_s = float(dt_s)
     _choice("fidelity", fidelity, FIDELITIES)
-    if fidelity == "dynamic":
+    if fidelity == "dynamic" and architecture != "eecvt":
         raise ConfigError(
-            "fidelity='dynamic' is not available in the env yet: the dynamic (flexible-shaft, "
-            "FOC) model runs whole cycles under the rule-based controller "
-            "(hevgym.simulate(..., fidelity='dynamic')) and has no per-step API taking an "
-            "external action; use fidelity='quasi-static'"
+            f"fidelity='dynamic' with architecture={architecture!r}: the dynamic model "
+            "(hevgym.powertrain.dynamic) is the EECVT's; use architecture='eecvt'"
         )
     _choice("reward", reward, REWARDS)
     _choice("action_type", action_type, ACTION_TYPES)

@@ -17,7 +17,7 @@ from gymnasium.error import ResetNeeded
 from hevgym.cycles import DriveCycle
 from hevgym.envs import _common as C
 from hevgym.errors import ConfigError, check_range
-from hevgym.powertrain.eecvt import Demand
+from hevgym.powertrain.eecvt import Demand, StepResult
 
 _OPTION_KEYS = ("cycle", "soc_init")
 
@@ -271,6 +271,10 @@ class EECVTEnv(gym.Env):
         self._max_err = 0.0
         self._return = 0.0
         self._sums = {"reward_fuel": 0.0, "reward_soc": 0.0, "reward_speed": 0.0}
+        if self.config.fidelity == "dynamic":  # flexible shafts, FOC machines, ripple
+            from hevgym.powertrain.dynamic import DynamicStepper
+
+            self._dynamic = DynamicStepper(self.vehicle, None, soc, float(self._v[0]))
         self._started = True
         self._prepare_demand()
         if self.render_mode is not None:
@@ -290,7 +294,12 @@ class EECVTEnv(gym.Env):
         u, clipped = C.check_action(action, self._n_act, None)
         on, w_e, t_e = C.engine_command(self.powertrain, self.config, u)
         d = self._demand
-        r = self.powertrain.step(d, self._soc, on, w_e, t_e, self.dt_s)
+        if self.config.fidelity == "dynamic":
+            o = self._dynamic.step(self._v[k], self._v[k + 1], self.dt_s, bool(on), float(w_e),
+                                   float(t_e), self._g[k], resolve=True)  # fmt: skip
+            r = StepResult(**{f: o[f] for f in StepResult._fields})
+        else:
+            r = self.powertrain.step(d, self._soc, on, w_e, t_e, self.dt_s)
 
         info: dict[str, Any] = {key: float(r[i]) for key, i in C.INFO_INDEX}
         flags = int(r.flags)
@@ -450,7 +459,7 @@ ARGUMENTS: tuple[tuple[str, str, str, str], ...] = (
     ("dt_s", "float", "1.0", "step [s]; cycles are resampled to it"),
     ("soc_init", "float or (low, high)", "vehicle's soc_initial", "initial SOC or its range"),
     ("soc_target", "float", "soc_init", "SOC of soc_error and the quadratic reward"),
-    ("fidelity", "str", '"quasi-static"', '"dynamic": ConfigError until it has a step API'),
+    ("fidelity", "str", '"quasi-static"', '"dynamic": flexible shafts, FOC (dt_s: 10 ms steps)'),
     ("reward", "str", '"equivalent_fuel"', 'or "fuel_soc_quadratic"'),
     ("speed_penalty_g_per_mps2", "float", "1.0", "w_v [g s^-1 (m/s)^-2]"),
     ("soc_penalty_g_per_s", "float", "100.0", "w_s of the quadratic reward [g/s]"),

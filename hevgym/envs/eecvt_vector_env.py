@@ -113,6 +113,13 @@ class EECVTVectorEnv(VectorEnv):
             )
         if max_episode_steps is not None:
             check_range("max_episode_steps", max_episode_steps, 1, None)
+        if fidelity == "dynamic":
+            raise ConfigError(
+                "fidelity='dynamic' is not available in the vector env: the dynamic model "
+                "(flexible shafts, FOC machines) integrates one vehicle at 0.25 ms and has no "
+                "batch step; use gym.make(id, fidelity='dynamic') for a single env, or "
+                "gymnasium.vector.SyncVectorEnv over such envs"
+            )
         cfg = C.make_config(
             vehicle=vehicle,
             cycle=cycle,

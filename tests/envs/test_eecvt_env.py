@@ -72,7 +72,7 @@ def test_unknown_kwarg_raises_type_error_naming_it():
     [
         ({"dt_s": 0.0}, "dt_s"),
         ({"reward": "speed"}, "reward"),
-        ({"fidelity": "dynamic"}, "dynamic"),
+        ({"fidelity": "dynamic", "architecture": "bp1"}, "dynamic"),
         ({"fidelity": "exact"}, "fidelity"),
         ({"action_type": "torque"}, "action_type"),
         ({"soc_init": 0.95}, "soc_init"),
