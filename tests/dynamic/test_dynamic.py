@@ -200,9 +200,10 @@ def test_stepper_drives_step_by_step_like_the_whole_cycle_run(driving_run):
         )
         for k in range(cyc.n_steps)
     ]  # fmt: skip
+    # Both follow the trace in straight lines between its samples: the same computation.
     fuel = sum(r["fuel_g"] for r in rows)
-    assert fuel == pytest.approx(whole.steps["fuel_g"].sum(), rel=0.01)
-    assert st.soc == pytest.approx(whole.steps["soc"][-1], abs=5e-4)
+    assert fuel == pytest.approx(whole.steps["fuel_g"].sum(), rel=1e-9)
+    assert st.soc == pytest.approx(whole.steps["soc"][-1], abs=1e-9)
     assert max(abs(r["speed_error_mps"]) for r in rows) < 0.05
     with pytest.raises(ConfigError, match="dt_s"):
         st.step(5.0, 5.0, 0.015, False, 0.0, 0.0)
