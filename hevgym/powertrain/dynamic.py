@@ -100,6 +100,8 @@ N_FOH = 4  # engine torque, i_q* of A, i_q* of B, friction-brake torque
 N_ROWS = 3
 
 MODE_DRIVE, MODE_REGEN, MODE_LOCKED = 0, 1, 2
+# Share of A's torque envelope the engine's start and stop ramps may take as inertia torque.
+START_TORQUE_SHARE = 0.8
 # Limits of the quasi-static step that set the engine point the dynamic model is given.
 ENGINE_LIMIT_FLAGS = (
     eecvt_model.ENGINE_CLIPPED | eecvt_model.ENGINE_DERATED | eecvt_model.A_TORQUE_LIMIT
@@ -601,6 +603,7 @@ class DynamicStepper:
         drv_int = 0.0
         gov_int = 0.0
         w_ref = 0.0
+        w_ref_rate = 0.0  # slope of the speed ramp over the last interval [rad/s^2]
         w_e_prev = 0.0
         w_hist = np.zeros(2 * n_sub + 1)  # crank speed over the last two intervals
         t_mean = 0.0
@@ -657,6 +660,7 @@ class DynamicStepper:
         self.drv_int = drv_int
         self.gov_int = gov_int
         self.w_ref = w_ref
+        self.w_ref_rate = w_ref_rate
         self.w_e_prev = w_e_prev
         self.w_hist = w_hist
         self.t_mean = t_mean
@@ -811,6 +815,7 @@ class DynamicStepper:
         drv_int = self.drv_int
         gov_int = self.gov_int
         w_ref = self.w_ref
+        w_ref_rate = self.w_ref_rate
         w_e_prev = self.w_e_prev
         w_hist = self.w_hist
         t_mean = self.t_mean
@@ -885,7 +890,11 @@ class DynamicStepper:
             # Engine state machine (start by A, fuel once at speed, stop by A).
             w_e = float(x0[W_E])
             w_target = w_k if on_k else 0.0
-            step_w = cfg.engine_start_accel_rad_s2 * dtc
+            # The speed ramp (start and stop) asks A for at most START_TORQUE_SHARE of its
+            # envelope as the inertia torque, leaving the rest to the governor's feedback: a
+            # ramp A cannot follow would saturate it and wind the governor up (overshoot).
+            ramp = min(cfg.engine_start_accel_rad_s2, START_TORQUE_SHARE * a_env / j_side)
+            step_w = ramp * dtc
             w_ref_new = (
                 min(w_ref + step_w, w_target) if w_ref < w_target else max(w_ref - step_w, w_target)
             )
@@ -905,15 +914,22 @@ class DynamicStepper:
             # Speed governor through A (Section 3.3.1: T_A = -T_E in the steady state).
             # The governor sees the crank speed averaged over one firing period (the last
             # samples), so the firing-frequency wobble is not aliased into A's command.
+            # The average lags the present by half its window: on a ramp it is compared with
+            # the reference as it was at the window's centre.
             if w_e > 1.0:
                 n_avg = min(max(round(2.0 * np.pi / (order * w_e * h)), 1), w_hist.size)
                 w_gov = float(np.mean(w_hist[-n_avg:]))
+                lag = 0.5 * (n_avg - 1) * h
             else:
-                w_gov = w_e
-            err_w = w_ref_new - w_gov
-            gov_int += err_w * dtc
-            t_gov = kp_g * err_w + ki_g * gov_int + j_side * (w_ref_new - w_ref) / dtc
-            ta_new = min(max(-t_mean_new + t_gov, -a_env), a_env)
+                w_gov, lag = w_e, 0.0
+            err_w = w_ref - w_ref_rate * lag - w_gov
+            t_ff_gov = j_side * (w_ref_new - w_ref) / dtc - t_mean_new
+            ta_raw = t_ff_gov + kp_g * err_w + ki_g * (gov_int + err_w * dtc)
+            # Conditional integration (anti-windup): not while A saturates in the error's
+            # direction.
+            if not ((ta_raw >= a_env and err_w > 0.0) or (ta_raw <= -a_env and err_w < 0.0)):
+                gov_int += err_w * dtc
+            ta_new = min(max(t_ff_gov + kp_g * err_w + ki_g * gov_int, -a_env), a_env)
             # B: the downstream torque request plus A's stator torque (Eq. 3.7).
             tb_req = t_dr + ta_new
             f_win = (jj + 1) / nj
@@ -1040,6 +1056,7 @@ class DynamicStepper:
                 )  # fmt: skip
             da_prev, db_prev = ta_new - ta_prev, tb_new - tb_prev
             dbrk_prev, brk_prev = t_brk - brk_prev, t_brk
+            w_ref_rate = (w_ref_new - w_ref) / dtc
             ta_prev, tb_prev, t_mean, w_ref = ta_new, tb_new, t_mean_new, w_ref_new
 
         # --- bookkeeping of the cycle step (vectorised over its fine samples) -------------
@@ -1162,6 +1179,7 @@ class DynamicStepper:
         self.drv_int = drv_int
         self.gov_int = gov_int
         self.w_ref = w_ref
+        self.w_ref_rate = w_ref_rate
         self.w_e_prev = w_e_prev
         self.w_hist = w_hist
         self.t_mean = t_mean
