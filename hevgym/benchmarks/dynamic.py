@@ -1,11 +1,15 @@
 """Speed and agreement of the dynamic EECVT (issue 7): full UDDS and HWFET runs.
 
-Each entry builds the engine schedule with the quasi-static thermostat rule
-(:func:`hevgym.powertrain.dynamic_schedule.quasi_static_run`), replays it through
-:func:`hevgym.powertrain.dynamic.run_dynamic` and reports the wall and CPU time of the
-dynamic run (target: 120 s for UDDS on one core), the fuel and SOC-trace agreement with the
-quasi-static run, the ripple reduction and the ledger residual. ``wall_s`` is noisy on a
-shared machine; ``cpu_s`` is the process CPU time of the same run.
+``dynamic_udds`` and ``dynamic_hwfet`` build the engine schedule with the quasi-static
+thermostat rule (:func:`hevgym.powertrain.dynamic_schedule.quasi_static_run`), replay it
+through :func:`hevgym.powertrain.dynamic.run_dynamic` and report the wall and CPU time of
+the dynamic run (target: 120 s for UDDS on one core), the fuel and SOC-trace agreement with
+the quasi-static run, the ripple reduction and the ledger residual. ``dynamic_rule_udds``
+and ``dynamic_rule_hwfet`` run each fidelity under its own multi-state rule-based
+controller (Section 3.3.2: the quasi-static forward run of :func:`hevgym.simulate`, the
+dynamic one with the controller inside its loop) and compare their SOC-corrected MPG
+(Eq. 3.30). ``wall_s`` is noisy on a shared machine; ``cpu_s`` is the process CPU time of
+the same run.
 """
 
 from __future__ import annotations
@@ -122,6 +126,67 @@ def compare(
     return out
 
 
+def compare_rule(
+    cycle_name: str, soc_initial: float | None = None, ripple: bool = True, **config: object
+) -> dict[str, float]:
+    """Each fidelity under its own rule-based controller on one cycle (numbers, units in keys).
+
+    Parameters
+    ----------
+    cycle_name
+        A shipped cycle.
+    soc_initial
+        Initial SOC; the preset's when None.
+    ripple
+        False switches the engine's ripple off in both runs (what its cancellation costs).
+    **config
+        Fields of :class:`hevgym.powertrain.dynamic.DynamicConfig`.
+    """
+    from hevgym import metrics, sim
+
+    vehicle = preset("sedan-ch3")
+    if not ripple:
+        eng = dataclasses.replace(
+            vehicle.engine, ripple_first_fraction=0.0, ripple_second_fraction=0.0
+        )
+        vehicle = vehicle.replace(engine=eng)
+    cyc = cycles.load(cycle_name)
+    s0 = vehicle.soc_initial if soc_initial is None else soc_initial
+    qs = sim.simulate(vehicle, cyc, soc_initial=s0).summary()
+    cfg = DynamicConfig(**config)
+    wall0, cpu0 = time.perf_counter(), time.process_time()
+    r = run_dynamic(vehicle, cyc, controller="rule", config=cfg, soc_initial=s0)
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+    st = r.steps
+    eta_d = metrics.parked_charging_fuel_per_soc_g(vehicle)
+    dist, fuel, s1 = float(np.sum(st["distance_m"])), float(np.sum(st["fuel_g"])), st["soc"][-1]
+    mpg_d = float(metrics.mpg_soc_corrected_eq330(dist, fuel, s0, float(s1), eta_d))
+    mpg_q = float(qs["mpg_soc_corrected_eq330"])
+    on = np.asarray(st["engine_on"], dtype=bool)
+    a_loss = float(np.sum(st["energy_machine_a_loss_j"]))
+    b_loss = float(np.sum(st["energy_machine_b_loss_j"]))
+    return {
+        "wall_s": wall,
+        "cpu_s": cpu,
+        "mpg_soc_corrected_eq330_quasi_static": mpg_q,
+        "mpg_soc_corrected_eq330_dynamic": mpg_d,
+        "mpg_difference_pct": 100.0 * (mpg_d / mpg_q - 1.0),
+        "fuel_quasi_static_g": float(qs["fuel_g"]),
+        "fuel_dynamic_g": fuel,
+        "soc_final_quasi_static": float(qs["soc_final"]),
+        "soc_final_dynamic": float(s1),
+        "engine_on_quasi_static_s": float(qs["engine_on_s"]),
+        "engine_on_dynamic_s": float(np.sum(np.diff(cyc.time_s)[on])),
+        "engine_starts_quasi_static": float(qs["engine_starts"]),
+        "engine_starts_dynamic": float(np.sum(on[1:] & ~on[:-1]) + int(on[0])),
+        "machine_loss_dynamic_minus_quasi_static_kj": 1e-3
+        * (a_loss + b_loss - qs["energy_j"]["machine_a_loss"] - qs["energy_j"]["machine_b_loss"]),
+        "torque_ripple_reduction": r.torque_ripple_reduction,
+        "ledger_residual_fraction": r.ledger.residual_fraction,
+        "max_speed_error_mps": float(np.max(np.abs(st["speed_error_max_mps"]))),
+    }
+
+
 def bench_udds() -> dict[str, float]:
     """Full dynamic UDDS (target 120 s) and its agreement with the quasi-static run."""
     return compare("udds")
@@ -132,4 +197,19 @@ def bench_hwfet() -> dict[str, float]:
     return compare("hwfet", soc_initial=0.47)
 
 
-BENCHMARKS = [("dynamic_udds", bench_udds), ("dynamic_hwfet", bench_hwfet)]
+def bench_rule_udds() -> dict[str, float]:
+    """UDDS from SOC 0.55, each fidelity under its own rule-based controller."""
+    return compare_rule("udds")
+
+
+def bench_rule_hwfet() -> dict[str, float]:
+    """HWFET from SOC 0.55, each fidelity under its own rule-based controller."""
+    return compare_rule("hwfet")
+
+
+BENCHMARKS = [
+    ("dynamic_udds", bench_udds),
+    ("dynamic_hwfet", bench_hwfet),
+    ("dynamic_rule_udds", bench_rule_udds),
+    ("dynamic_rule_hwfet", bench_rule_hwfet),
+]

@@ -25,14 +25,18 @@ Model
   :func:`hevgym.physics.engine.torque_ripple_nm` (orders 1.5 and 3) at the crank angle.
 * **Control** (Section 3.3.1, 3.4.4): a driver (Eq. 3.27-3.29 PI, ``T_c = 375 N·m``) acting
   on the speed error, plus a feed-forward of the trace's shaft torque
-  (:meth:`EECVT.demand` on the PCHIP-smoothed trace) so that the tracking matches the
+  (:meth:`EECVT.demand` on the trace joined by straight lines, the constant acceleration
+  per cycle step that the quasi-static step assumes) so that the tracking matches the
   quasi-static model's; the hybrid controller commands ``T_Ar = -T_E - r(theta_E) + T_gov``
   (A reacts the engine torque including its ripple, so the engine speed stays constant as
-  Section 3.2.4 assumes; ``T_gov`` is a slow PI speed governor that also cranks and stops
-  the engine) and ``T_Br = T_dr + T_Ar``: B cancels everything A's stator passes to the
+  Section 3.2.4 assumes; ``T_gov`` is a slow PI speed governor with anti-windup that also
+  cranks and stops the engine along ramps within A's envelope) and
+  ``T_Br = T_dr + T_Ar``: B cancels everything A's stator passes to the
   downstream shaft, the ripple included (the feed-forward from the crank angle). The
   ripple reaching B through k2 is shaped by the A-stator/k2 mode; the feed-forward adds its
-  quasi-static correction ``-(I_AS/k2) d^2 r/dt^2`` (``shaft_compensation``).
+  quasi-static correction ``-(I_AS/k2) d^2 r/dt^2`` (``shaft_compensation``). The engine
+  schedule is replayed (e.g. from a quasi-static run) or decided inside the loop by the
+  multi-state rule-based controller of Section 3.3.2 (``run_dynamic(controller="rule")``).
 
 Integration
 -----------
@@ -52,9 +56,12 @@ brake too; the road load is held). The crank angle inside an interval is extrapo
 at the measured speed for the ripple (it is re-measured at the next interval; the largest
 gap is reported as ``crank_angle_prediction_error_rad``).
 
-A second copy of the state runs alongside with B's ripple feed-forward removed (the same
-slow commands and matrices); the ratio of the fluctuating downstream shaft torques of the
-two copies over the engine-on intervals gives ``torque_ripple_reduction``.
+Two more copies of the state run alongside with the same slow commands and matrices: one
+with B's ripple feed-forward removed (A passes the ripple on), one with no engine ripple
+at all. The model being linear in its inputs, a copy's downstream shaft torque minus the
+ripple-free copy's is exactly its response to the ripple; its fluctuating part (less its
+moving average over a firing period) over the steady engine-on steps, with and without
+B's cancellation, gives ``torque_ripple_reduction``.
 
 Energy ledger
 -------------
