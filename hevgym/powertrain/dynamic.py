@@ -149,6 +149,10 @@ class DynamicConfig:
     small speed fluctuation and nothing reaches the downstream shaft (no ripple currents).
     In both cases the reference copy for ``torque_ripple_reduction`` is A passing the ripple
     with no cancellation by B.
+
+    ``engine_start_accel_rad_s2`` bounds the engine's start and stop speed ramps; they also
+    ask A for at most :data:`START_TORQUE_SHARE` of its envelope as the crank's inertia
+    torque (760 rad/s^2 for the sedan below A's base speed).
     """
 
     dt_mech_s: float = 2.5e-4
