@@ -536,6 +536,40 @@ DETAIL_SIGNALS = (
 )
 
 
+@dataclass
+class StepperState:
+    """What :class:`DynamicStepper` carries from one controller interval to the next.
+
+    ``x`` holds the :data:`N_ROWS` copies of the 19-state vector (layout at the top of the
+    module); the rest is the controllers' memory and the run's tallies. All SI.
+    """
+
+    x: np.ndarray  # (N_ROWS, N_STATE)
+    locked: bool  # the stopped vehicle is held (downstream node locked)
+    soc: float
+    v_bus: float  # battery terminal voltage of the last step (Eq. 3.24) [V]
+    drv_int: float  # driver PI integral (Eq. 3.28) [m]
+    gov_int: float  # engine-speed governor integral [rad]
+    w_ref: float  # engine speed reference [rad/s]
+    w_ref_rate: float  # its slope over the last interval [rad/s^2]
+    w_e_prev: float  # crank speed at the last controller instant [rad/s]
+    w_hist: np.ndarray  # crank speed over the last two intervals [rad/s]
+    t_mean: float  # mean engine torque [N·m]
+    running: bool  # the engine is fuelled
+    ta_prev: float  # A's, B's and the brake's last commands and their last increments,
+    tb_prev: float  # for the C1 Hermite hold [N·m]
+    da_prev: float
+    db_prev: float
+    brk_prev: float
+    dbrk_prev: float
+    worst_theta: float  # largest crank-angle prediction error [rad]
+    n_sat: int  # intervals re-integrated with the saturating inverter
+    ss_with: float  # sums of squares of the fluctuating downstream torque [N^2 m^2]
+    ss_without: float
+    n_ripple: int  # samples in those sums
+    e_mech_prev: float  # stored mechanical energy at the last step end [J]
+
+
 class DynamicStepper:
     """The dynamic EECVT advanced one cycle step at a time (the state persists).
 
@@ -601,7 +635,7 @@ class DynamicStepper:
         t_cap = ctl.torque_capacity_nm
         kp_d, ki_d = ctl.driver_kp_s_per_m, ctl.driver_ki_per_m
 
-        # State: row 0 with B's ripple cancellation, row 1 without (same slow commands).
+        # State: the N_ROWS copies (the model, B without cancellation, no ripple).
         x = np.zeros((N_ROWS, N_STATE))
         x[:, W_D] = speed_initial_mps / ratio
         x[:, W_AS] = x[:, W_B] = x[:, W_D]
@@ -664,36 +698,43 @@ class DynamicStepper:
         self.kp_d = kp_d
         self.ki_d = ki_d
         self.win = win
-        self.x = x
-        self.locked = locked
-        self.soc = soc
-        self.v_bus = v_bus
-        self.drv_int = drv_int
-        self.gov_int = gov_int
-        self.w_ref = w_ref
-        self.w_ref_rate = w_ref_rate
-        self.w_e_prev = w_e_prev
-        self.w_hist = w_hist
-        self.t_mean = t_mean
-        self.running = running
-        self.ta_prev = ta_prev
-        self.tb_prev = tb_prev
-        self.da_prev = da_prev
-        self.db_prev = db_prev
-        self.brk_prev = brk_prev
-        self.dbrk_prev = dbrk_prev
-        self.worst_theta = worst_theta
-        self.n_sat = n_sat
-        self.ss_with = ss_with
-        self.ss_without = ss_without
-        self.n_ripple = n_ripple
-        self.e_mech_prev = e_mech_prev
+        self.state = StepperState(
+            x=x,
+            locked=locked,
+            soc=soc,
+            v_bus=v_bus,
+            drv_int=drv_int,
+            gov_int=gov_int,
+            w_ref=w_ref,
+            w_ref_rate=w_ref_rate,
+            w_e_prev=w_e_prev,
+            w_hist=w_hist,
+            t_mean=t_mean,
+            running=running,
+            ta_prev=ta_prev,
+            tb_prev=tb_prev,
+            da_prev=da_prev,
+            db_prev=db_prev,
+            brk_prev=brk_prev,
+            dbrk_prev=dbrk_prev,
+            worst_theta=worst_theta,
+            n_sat=n_sat,
+            ss_with=ss_with,
+            ss_without=ss_without,
+            n_ripple=n_ripple,
+            e_mech_prev=e_mech_prev,
+        )
         self.pt = pt
 
     @property
     def speed_mps(self) -> float:
         """Vehicle speed now [m/s] (the downstream shaft's)."""
-        return float(self.x[0, W_D]) * self.ratio
+        return float(self.state.x[0, W_D]) * self.ratio
+
+    @property
+    def soc(self) -> float:
+        """SOC now [-]."""
+        return float(self.state.soc)
 
     def resolve_engine_command(
         self,
@@ -713,7 +754,7 @@ class DynamicStepper:
         """
         d = self.pt.demand(self.speed_mps, float(speed_end_mps), float(dt_s), float(grade))
         r = self.pt.step(
-            d, self.soc, bool(engine_on), float(engine_speed_rad_s), float(engine_torque_nm),
+            d, self.state.soc, bool(engine_on), float(engine_speed_rad_s), float(engine_torque_nm),
             float(dt_s),
         )  # fmt: skip
         return (
@@ -819,30 +860,7 @@ class DynamicStepper:
         kp_d = self.kp_d
         ki_d = self.ki_d
         win = self.win
-        x = self.x
-        locked = self.locked
-        soc = self.soc
-        v_bus = self.v_bus
-        drv_int = self.drv_int
-        gov_int = self.gov_int
-        w_ref = self.w_ref
-        w_ref_rate = self.w_ref_rate
-        w_e_prev = self.w_e_prev
-        w_hist = self.w_hist
-        t_mean = self.t_mean
-        running = self.running
-        ta_prev = self.ta_prev
-        tb_prev = self.tb_prev
-        da_prev = self.da_prev
-        db_prev = self.db_prev
-        brk_prev = self.brk_prev
-        dbrk_prev = self.dbrk_prev
-        worst_theta = self.worst_theta
-        n_sat = self.n_sat
-        ss_with = self.ss_with
-        ss_without = self.ss_without
-        n_ripple = self.n_ripple
-        e_mech_prev = self.e_mech_prev
+        st = self.state
         nj = len(t_ff)
         rec = {f: np.zeros(nj) for f in TRACE_SIGNALS}
         detail_rows: list[np.ndarray] = []
@@ -864,39 +882,39 @@ class DynamicStepper:
         req_sum = err_max = 0.0
         # B's torque window, evaluated at the step's start speed and at the trace's end
         # speed and interpolated in time (a window that jumps would jolt the shafts).
-        wd_pair = np.array([float(x[0, W_D]), speed_ref_end / ratio])
-        wa_pair = float(x[0, W_E]) - wd_pair
-        lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, float(engine_torque), soc, v_bus)
+        wd_pair = np.array([float(st.x[0, W_D]), speed_ref_end / ratio])
+        wa_pair = float(st.x[0, W_E]) - wd_pair
+        lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, float(engine_torque), st.soc, st.v_bus)
         a_env = float(machine_model.max_torque_nm(ma, wa_pair[0]))
         on_k, w_k, tq_k = bool(engine_on), float(engine_speed), float(engine_torque)
         boosted = False
         for jj in range(nj):
-            x0 = x[0]
+            x0 = st.x[0]
             wd = float(x0[W_D])
             speed = wd * ratio
             # Parking brake: hold a stopped vehicle while the trace is stopped.
-            if locked and v_ref[jj + 1] > 0.0:
-                locked = False
-            if not locked and v_ref[jj] <= 0.0 and v_ref[jj + 1] <= 0.0 and speed < 0.05:
-                brake_extra += _stop_downstream(tor, x)
-                locked = True
+            if st.locked and v_ref[jj + 1] > 0.0:
+                st.locked = False
+            if not st.locked and v_ref[jj] <= 0.0 and v_ref[jj + 1] <= 0.0 and speed < 0.05:
+                brake_extra += _stop_downstream(tor, st.x)
+                st.locked = True
                 wd = speed = 0.0
             # Driver (Eq. 3.27-3.29) with the trace's feed-forward.
             err = float(v_ref[jj]) - speed
-            u_fb = kp_d * err + ki_d * (drv_int + err * dtc)
+            u_fb = kp_d * err + ki_d * (st.drv_int + err * dtc)
             if -1.0 < u_fb < 1.0:
-                drv_int += err * dtc
+                st.drv_int += err * dtc
             u_fb = min(max(u_fb, -1.0), 1.0)
-            t_dr = 0.0 if locked else float(t_ff[jj]) + t_cap * u_fb
+            t_dr = 0.0 if st.locked else float(t_ff[jj]) + t_cap * u_fb
             req_sum += t_dr
             err_max = max(err_max, abs(err))
-            if boost is not None and not on_k and not locked and boost[0](speed, t_dr):
+            if boost is not None and not on_k and not st.locked and boost[0](speed, t_dr):
                 # The driver's request calls for boost: start the engine for the rest of the
                 # step; B's window and A's envelope follow the new engine point.
                 on_k, w_k, tq_k = True, float(boost[1]), float(boost[2])
                 boosted = True
                 wa_pair = w_k - wd_pair
-                lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, tq_k, soc, v_bus)
+                lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, tq_k, st.soc, st.v_bus)
                 a_env = float(machine_model.max_torque_nm(ma, wa_pair[0]))
             # Engine state machine (start by A, fuel once at speed, stop by A).
             w_e = float(x0[W_E])
@@ -906,21 +924,22 @@ class DynamicStepper:
             # ramp A cannot follow would saturate it and wind the governor up (overshoot).
             ramp = min(cfg.engine_start_accel_rad_s2, START_TORQUE_SHARE * a_env / j_side)
             step_w = ramp * dtc
-            w_ref_new = (
-                min(w_ref + step_w, w_target) if w_ref < w_target else max(w_ref - step_w, w_target)
-            )
+            if st.w_ref < w_target:
+                w_ref_new = min(st.w_ref + step_w, w_target)
+            else:
+                w_ref_new = max(st.w_ref - step_w, w_target)
             if on_k and abs(w_ref_new - w_k) < 1e-9 and w_e > 0.95 * w_k:
-                running = True
-            t_target = tq_k if (on_k and running) else 0.0
+                st.running = True
+            t_target = tq_k if (on_k and st.running) else 0.0
             step_t = cfg.engine_torque_rate_nm_s * dtc
             t_mean_new = (
-                min(t_mean + step_t, t_target)
-                if t_mean < t_target
-                else max(t_mean - step_t, t_target)
+                min(st.t_mean + step_t, t_target)
+                if st.t_mean < t_target
+                else max(st.t_mean - step_t, t_target)
             )
             if not on_k and t_mean_new <= 0.0:
-                running = False
-            if not (on_k and running and t_mean == tq_k and t_mean_new == tq_k):
+                st.running = False
+            if not (on_k and st.running and st.t_mean == tq_k and t_mean_new == tq_k):
                 steady = False
             # Speed governor through A (Section 3.3.1: T_A = -T_E in the steady state).
             # The governor sees the crank speed averaged over one firing period (the last
@@ -928,37 +947,37 @@ class DynamicStepper:
             # The average lags the present by half its window: on a ramp it is compared with
             # the reference as it was at the window's centre.
             if w_e > 1.0:
-                n_avg = min(max(round(2.0 * np.pi / (order * w_e * h)), 1), w_hist.size)
-                w_gov = float(np.mean(w_hist[-n_avg:]))
+                n_avg = min(max(round(2.0 * np.pi / (order * w_e * h)), 1), st.w_hist.size)
+                w_gov = float(np.mean(st.w_hist[-n_avg:]))
                 lag = 0.5 * (n_avg - 1) * h
             else:
                 w_gov, lag = w_e, 0.0
-            err_w = w_ref - w_ref_rate * lag - w_gov
-            t_ff_gov = j_side * (w_ref_new - w_ref) / dtc - t_mean_new
-            ta_raw = t_ff_gov + kp_g * err_w + ki_g * (gov_int + err_w * dtc)
+            err_w = st.w_ref - st.w_ref_rate * lag - w_gov
+            t_ff_gov = j_side * (w_ref_new - st.w_ref) / dtc - t_mean_new
+            ta_raw = t_ff_gov + kp_g * err_w + ki_g * (st.gov_int + err_w * dtc)
             # Conditional integration (anti-windup): not while A saturates in the error's
             # direction.
             if not ((ta_raw >= a_env and err_w > 0.0) or (ta_raw <= -a_env and err_w < 0.0)):
-                gov_int += err_w * dtc
-            ta_new = min(max(t_ff_gov + kp_g * err_w + ki_g * gov_int, -a_env), a_env)
+                st.gov_int += err_w * dtc
+            ta_new = min(max(t_ff_gov + kp_g * err_w + ki_g * st.gov_int, -a_env), a_env)
             # B: the downstream torque request plus A's stator torque (Eq. 3.7).
             tb_req = t_dr + ta_new
             f_win = (jj + 1) / nj
             b_lo = float(lo_pair[0] + (lo_pair[1] - lo_pair[0]) * f_win)
             b_hi = float(hi_pair[0] + (hi_pair[1] - hi_pair[0]) * f_win)
             t_brk = 0.0
-            if not locked and tb_req < b_lo:
+            if not st.locked and tb_req < b_lo:
                 t_brk = (b_lo - tb_req) if wd > 0.0 else 0.0
                 tb_req = b_lo
             tb_new = min(max(tb_req, b_lo), b_hi)
-            if locked:
+            if st.locked:
                 # The parking brake takes over A's stator reaction, as in EECVT.step; B hands
                 # it over at a limited rate (a torque step would ring the shafts).
                 step_b = cfg.brake_handover_rate_nm_s * dtc
-                tb_new = min(max(0.0, tb_prev - step_b), tb_prev + step_b)
-            mode = MODE_LOCKED if locked else (MODE_DRIVE if t_dr >= 0.0 else MODE_REGEN)
+                tb_new = min(max(0.0, st.tb_prev - step_b), st.tb_prev + step_b)
+            mode = MODE_LOCKED if st.locked else (MODE_DRIVE if t_dr >= 0.0 else MODE_REGEN)
             eta = tor.eta_eff(mode)
-            if locked:
+            if st.locked:
                 fr = fa = fg = 0.0
                 load = 0.0
             else:
@@ -966,13 +985,13 @@ class DynamicStepper:
                 fr, fa, fg = float(rl.rolling_n), float(rl.aero_n), float(rl.grade_n)
                 load = (fr + fa + fg) * ratio / eta
             # Fine inputs: engine torque with ripple, current commands with feed-forward.
-            tm = t_mean + (t_mean_new - t_mean) * frac
+            tm = st.t_mean + (t_mean_new - st.t_mean) * frac
             # Crank angle over the interval, extrapolated from the measured speed and the
             # last interval's acceleration.
-            alpha = (w_e - w_e_prev) / dtc
+            alpha = (w_e - st.w_e_prev) / dtc
             theta = float(x0[TH_E]) + w_e * tk + 0.5 * alpha * tk * tk
-            w_e_prev = w_e
-            if running or t_mean > 0.0 or t_mean_new > 0.0:
+            st.w_e_prev = w_e
+            if st.running or st.t_mean > 0.0 or t_mean_new > 0.0:
                 # One call on the grid extended by a sample each side gives r and d2r/dt2.
                 tm_x = np.concatenate([[tm[0]], tm, [tm[-1]]])
                 th_x = float(x0[TH_E]) + w_e * tk_x + 0.5 * alpha * tk_x * tk_x
@@ -984,14 +1003,12 @@ class DynamicStepper:
                 comp = 0.0
             # C1 (cubic Hermite) hold of the slow commands: a ramp with kinks every interval
             # would ring the shafts.
-            ta = hm[0] * ta_prev + hm[1] * da_prev + hm[2] * ta_new + hm[3] * (ta_new - ta_prev)
-            tb = hm[0] * tb_prev + hm[1] * db_prev + hm[2] * tb_new + hm[3] * (tb_new - tb_prev)
+            ta = _hermite(hm, st.ta_prev, st.da_prev, ta_new)
+            tb = _hermite(hm, st.tb_prev, st.db_prev, tb_new)
             u0 = np.empty((n_sub + 1, N_FOH))
-            u0[:, 3] = (
-                hm[0] * brk_prev + hm[1] * dbrk_prev + hm[2] * t_brk + hm[3] * (t_brk - brk_prev)
-            )
+            u0[:, 3] = _hermite(hm, st.brk_prev, st.dbrk_prev, t_brk)
             np.maximum(u0[:, 3], 0.0, out=u0[:, 3])  # a brake cannot drive
-            if locked:
+            if st.locked:
                 u0[:, 3] = 0.0
             u0[:, 0] = tm + rip
             u0[:, 1] = (ta - held * rip) / kt_a
@@ -1009,10 +1026,10 @@ class DynamicStepper:
             _, g0t, g1t, gc, powers = lm.discrete(we_a, we_b, mode)
             uu = np.stack([u0, u1, u2])
             g = uu[:, :-1] @ g0t + (uu[:, 1:] - uu[:, :-1]) @ g1t + load * gc
-            xx = lm.propagate(x, g, powers)
+            xx = lm.propagate(st.x, g, powers)
             # Saturation check on the PI output (row 0), exact with the duty cycles.
             sat = False
-            rv = v_bus / foc.SQRT3
+            rv = st.v_bus / foc.SQRT3
             for off, gains, col, pp in ((IA, lm.gains_a, 1, pa), (IB, lm.gains_b, 2, pb)):
                 vd, vq = foc.rotor_voltage_command(
                     gains, xx[0, :, off], xx[0, :, off + 1], xx[0, :, off + 2],
@@ -1020,29 +1037,29 @@ class DynamicStepper:
                 )  # fmt: skip
                 if np.max(vd * vd + vq * vq) > rv * rv:
                     th_e = pp * (xx[0, :, TH_A] if off == IA else xx[0, :, TH_B])
-                    _, _, s = foc.applied_rotor_voltage(vd, vq, th_e, v_bus)
+                    _, _, s = foc.applied_rotor_voltage(vd, vq, th_e, st.v_bus)
                     sat = sat or bool(np.any(s))
             if sat:
-                n_sat += 1
-                xx = _saturated_interval(lm, x, uu, load, mode, we_a, we_b, v_bus, cfg)
-            x = xx[:, -1].copy()
+                st.n_sat += 1
+                xx = _saturated_interval(lm, st.x, uu, load, mode, we_a, we_b, st.v_bus, cfg)
+            st.x = xx[:, -1].copy()
             # Downstream may not roll backwards under the brakes.
-            if not locked and x[0, W_D] < 0.0 and t_brk > 0.0:
-                brake_extra += _stop_downstream(tor, x)
-            if running:  # the ripple is evaluated at the extrapolated crank angle
+            if not st.locked and st.x[0, W_D] < 0.0 and t_brk > 0.0:
+                brake_extra += _stop_downstream(tor, st.x)
+            if st.running:  # the ripple is evaluated at the extrapolated crank angle
                 pred_err = float(np.max(np.abs(xx[0, :, TH_E] - theta)))
-                worst_theta = max(worst_theta, pred_err)
+                st.worst_theta = max(st.worst_theta, pred_err)
             # Keep the angles small (ripple and Park transforms are periodic in them).
             for idx, period in ((TH_E, 4.0 * np.pi), (TH_A, 2.0 * np.pi), (TH_B, 2.0 * np.pi)):
-                shift = math.floor(x[0, idx] / period) * period
-                x[:, idx] -= shift
+                shift = math.floor(st.x[0, idx] / period) * period
+                st.x[:, idx] -= shift
             # Record.
             xs[jj] = xx[0]
-            w_hist[:n_sub] = w_hist[n_sub:-1]
-            w_hist[n_sub:] = xx[0, :, W_E]
+            st.w_hist[:n_sub] = st.w_hist[n_sub:-1]
+            st.w_hist[n_sub:] = xx[0, :, W_E]
             te_s[jj] = u0[:, 0]
             tm_s[jj] = tm
-            fuel_on[jj] = running
+            fuel_on[jj] = st.running
             t_ext[jj] = load
             t_brk_a[jj] = u0[:, 3]
             eta_a[jj] = eta
@@ -1065,10 +1082,10 @@ class DynamicStepper:
                          kt_b * xx[0, :, IB + 1], td0[jj], kt_b * xx[1, :, IB + 1], td1[jj]]
                     )
                 )  # fmt: skip
-            da_prev, db_prev = ta_new - ta_prev, tb_new - tb_prev
-            dbrk_prev, brk_prev = t_brk - brk_prev, t_brk
-            w_ref_rate = (w_ref_new - w_ref) / dtc
-            ta_prev, tb_prev, t_mean, w_ref = ta_new, tb_new, t_mean_new, w_ref_new
+            st.da_prev, st.db_prev = ta_new - st.ta_prev, tb_new - st.tb_prev
+            st.dbrk_prev, st.brk_prev = t_brk - st.brk_prev, t_brk
+            st.w_ref_rate = (w_ref_new - st.w_ref) / dtc
+            st.ta_prev, st.tb_prev, st.t_mean, st.w_ref = ta_new, tb_new, t_mean_new, w_ref_new
 
         # --- bookkeeping of the cycle step (vectorised over its fine samples) -------------
         w_e_s = xs[:, :, W_E]
@@ -1080,7 +1097,7 @@ class DynamicStepper:
         pba = foc.bus_power_w(ma, xs[:, :, IA], xs[:, :, IA + 1], w_a_s)
         pbb = foc.bus_power_w(mb, xs[:, :, IB], xs[:, :, IB + 1], w_b_s)
         p_bus = pba + pbb + v.accessory_power_w
-        batt = battery_model.solve(bp, soc, p_bus)
+        batt = battery_model.solve(bp, st.soc, p_bus)
         fuel_rate = np.where(fuel_on[:, None], engine_model.fuel_rate_kg_s(eng, tm_s, w_e_s), 0.0)
         dur = float(dt_s)
 
@@ -1108,10 +1125,10 @@ class DynamicStepper:
             + c3 * (w_b_s - w_d_s) ** 2
         )
         e_brk = integ(t_brk_a * w_d_s) + brake_extra
-        e_mech = _mechanical_energy(tor, x[0])
-        soc_new = soc - charge / bp.capacity_c
+        e_mech = _mechanical_energy(tor, st.x[0])
+        soc_new = st.soc - charge / bp.capacity_c
         o: dict[str, float] = {}
-        o["speed_mps"] = float(x[0, W_D]) * ratio
+        o["speed_mps"] = float(st.x[0, W_D]) * ratio
         o["speed_ref_mps"] = speed_ref_end
         o["speed_error_mps"] = o["speed_ref_mps"] - o["speed_mps"]
         o["accel_mps2"] = (o["speed_mps"] - float(xs[0, 0, W_D]) * ratio) / dur
@@ -1153,7 +1170,7 @@ class DynamicStepper:
         o["energy_aero_j"] = e_aero
         o["energy_rolling_j"] = e_roll
         o["energy_grade_j"] = e_grade
-        o["energy_kinetic_j"] = e_mech - e_mech_prev
+        o["energy_kinetic_j"] = e_mech - st.e_mech_prev
         o["energy_friction_brake_j"] = e_brk
         o["energy_engine_loss_j"] = e_fuel - e_engine
         o["energy_machine_a_loss_j"] = e_pba - e_ma
@@ -1161,9 +1178,9 @@ class DynamicStepper:
         o["energy_battery_loss_j"] = integ(batt.loss_w)
         o["energy_final_drive_loss_j"] = e_fd + e_damp
         o["energy_accessory_j"] = v.accessory_power_w * dur
-        e_mech_prev = e_mech
-        soc = soc_new
-        v_bus = o["battery_voltage_v"]
+        st.e_mech_prev = e_mech
+        st.soc = soc_new
+        st.v_bus = o["battery_voltage_v"]
         # Ripple metric over steps where the engine ran at its scheduled point throughout.
         if steady and on_k:
             period = 2.0 * np.pi / (order * max(w_k, 1.0))
@@ -1176,37 +1193,13 @@ class DynamicStepper:
                 lo = nwin // 2
                 fl = sig[lo : lo + ma_.size] - ma_
                 if acc == 0:
-                    ss_with += float(np.sum(fl * fl))
-                    n_ripple += fl.size
+                    st.ss_with += float(np.sum(fl * fl))
+                    st.n_ripple += fl.size
                     o["ripple_rms_nm"] = math.sqrt(float(np.mean(fl * fl)))
                 else:
-                    ss_without += float(np.sum(fl * fl))
+                    st.ss_without += float(np.sum(fl * fl))
                     o["ripple_rms_no_cancel_nm"] = math.sqrt(float(np.mean(fl * fl)))
 
-        self.x = x
-        self.locked = locked
-        self.soc = soc
-        self.v_bus = v_bus
-        self.drv_int = drv_int
-        self.gov_int = gov_int
-        self.w_ref = w_ref
-        self.w_ref_rate = w_ref_rate
-        self.w_e_prev = w_e_prev
-        self.w_hist = w_hist
-        self.t_mean = t_mean
-        self.running = running
-        self.ta_prev = ta_prev
-        self.tb_prev = tb_prev
-        self.da_prev = da_prev
-        self.db_prev = db_prev
-        self.brk_prev = brk_prev
-        self.dbrk_prev = dbrk_prev
-        self.worst_theta = worst_theta
-        self.n_sat = n_sat
-        self.ss_with = ss_with
-        self.ss_without = ss_without
-        self.n_ripple = n_ripple
-        self.e_mech_prev = e_mech_prev
         return o, rec, detail_rows
 
 
@@ -1360,9 +1353,10 @@ def run_dynamic(
 
     trace["ripple_rms_step_nm"] = step_rms[0]
     trace["ripple_rms_step_no_cancel_nm"] = step_rms[1]
-    n_ripple = stepper.n_ripple
-    rms_with = math.sqrt(stepper.ss_with / n_ripple) if n_ripple else 0.0
-    rms_without = math.sqrt(stepper.ss_without / n_ripple) if n_ripple else 0.0
+    st = stepper.state
+    n_ripple = st.n_ripple
+    rms_with = math.sqrt(st.ss_with / n_ripple) if n_ripple else 0.0
+    rms_without = math.sqrt(st.ss_without / n_ripple) if n_ripple else 0.0
     reduction = 1.0 - rms_with / rms_without if rms_without > 0 else float("nan")
     terms = {
         name[len("energy_") : -len("_j")]: out[name] for name in out if name.startswith("energy_")
@@ -1383,14 +1377,23 @@ def run_dynamic(
         torque_ripple_reduction=float(reduction),
         ripple_rms_with_nm=rms_with,
         ripple_rms_without_nm=rms_without,
-        n_saturated_intervals=stepper.n_sat,
-        crank_angle_prediction_error_rad=stepper.worst_theta,
+        n_saturated_intervals=st.n_sat,
+        crank_angle_prediction_error_rad=st.worst_theta,
         wall_s=time.perf_counter() - start_wall,
         trace=trace,
         detail=detail,
         schedule=schedule,
         config=cfg,
     )
+
+
+def _hermite(hm: np.ndarray, prev: float, slope: float, new: float) -> np.ndarray:
+    """C1 cubic Hermite hold of a command across one controller interval.
+
+    From ``prev`` (leaving with the last interval's increment ``slope``) to ``new``
+    (arriving with the increment ``new - prev``), at the fine samples weighted by ``hm``.
+    """
+    return hm[0] * prev + hm[1] * slope + hm[2] * new + hm[3] * (new - prev)
 
 
 def _stop_downstream(tor: Torsional, x: np.ndarray) -> float:
