@@ -25,14 +25,18 @@ Model
   :func:`hevgym.physics.engine.torque_ripple_nm` (orders 1.5 and 3) at the crank angle.
 * **Control** (Section 3.3.1, 3.4.4): a driver (Eq. 3.27-3.29 PI, ``T_c = 375 N·m``) acting
   on the speed error, plus a feed-forward of the trace's shaft torque
-  (:meth:`EECVT.demand` on the PCHIP-smoothed trace) so that the tracking matches the
+  (:meth:`EECVT.demand` on the trace joined by straight lines, the constant acceleration
+  per cycle step that the quasi-static step assumes) so that the tracking matches the
   quasi-static model's; the hybrid controller commands ``T_Ar = -T_E - r(theta_E) + T_gov``
   (A reacts the engine torque including its ripple, so the engine speed stays constant as
-  Section 3.2.4 assumes; ``T_gov`` is a slow PI speed governor that also cranks and stops
-  the engine) and ``T_Br = T_dr + T_Ar``: B cancels everything A's stator passes to the
+  Section 3.2.4 assumes; ``T_gov`` is a slow PI speed governor with anti-windup that also
+  cranks and stops the engine along ramps within A's envelope) and
+  ``T_Br = T_dr + T_Ar``: B cancels everything A's stator passes to the
   downstream shaft, the ripple included (the feed-forward from the crank angle). The
   ripple reaching B through k2 is shaped by the A-stator/k2 mode; the feed-forward adds its
-  quasi-static correction ``-(I_AS/k2) d^2 r/dt^2`` (``shaft_compensation``).
+  quasi-static correction ``-(I_AS/k2) d^2 r/dt^2`` (``shaft_compensation``). The engine
+  schedule is replayed (e.g. from a quasi-static run) or decided inside the loop by the
+  multi-state rule-based controller of Section 3.3.2 (``run_dynamic(controller="rule")``).
 
 Integration
 -----------
@@ -52,9 +56,12 @@ brake too; the road load is held). The crank angle inside an interval is extrapo
 at the measured speed for the ripple (it is re-measured at the next interval; the largest
 gap is reported as ``crank_angle_prediction_error_rad``).
 
-A second copy of the state runs alongside with B's ripple feed-forward removed (the same
-slow commands and matrices); the ratio of the fluctuating downstream shaft torques of the
-two copies over the engine-on intervals gives ``torque_ripple_reduction``.
+Two more copies of the state run alongside with the same slow commands and matrices: one
+with B's ripple feed-forward removed (A passes the ripple on), one with no engine ripple
+at all. The model being linear in its inputs, a copy's downstream shaft torque minus the
+ripple-free copy's is exactly its response to the ripple; its fluctuating part (less its
+moving average over a firing period) over the steady engine-on steps, with and without
+B's cancellation, gives ``torque_ripple_reduction``.
 
 Energy ledger
 -------------
@@ -67,12 +74,13 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 
+from hevgym.controllers.rule_based import BOOST, MODE_NORMAL, MultiStateController
 from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError, check_range
 from hevgym.params import VehicleParams
@@ -81,6 +89,7 @@ from hevgym.physics import engine as engine_model
 from hevgym.physics import machine as machine_model
 from hevgym.physics import road as road_model
 from hevgym.physics.ledger import EnergyLedger
+from hevgym.powertrain import eecvt as eecvt_model
 from hevgym.powertrain import foc
 from hevgym.powertrain.dynamic_schedule import Schedule, quasi_static_run
 from hevgym.powertrain.eecvt import EECVT
@@ -91,8 +100,19 @@ IA = 11  # i_d, i_q, z_d, z_q of machine A
 IB = 15  # the same for machine B
 N_STATE = 19
 N_FOH = 4  # engine torque, i_q* of A, i_q* of B, friction-brake torque
+# Copies of the state integrated side by side with the same matrices and slow commands:
+# 0 the model (B cancels the ripple), 1 B without the cancellation, 2 no engine ripple at all
+# (what 0 and 1 would do without the ripple, so their difference from 2 is exactly the
+# ripple's response, the model being linear in its inputs between controller updates).
+N_ROWS = 3
 
 MODE_DRIVE, MODE_REGEN, MODE_LOCKED = 0, 1, 2
+# Share of A's torque envelope the engine's start and stop ramps may take as inertia torque.
+START_TORQUE_SHARE = 0.8
+# Limits of the quasi-static step that set the engine point the dynamic model is given.
+ENGINE_LIMIT_FLAGS = (
+    eecvt_model.ENGINE_CLIPPED | eecvt_model.ENGINE_DERATED | eecvt_model.A_TORQUE_LIMIT
+)
 
 
 @dataclass(frozen=True)
@@ -129,6 +149,10 @@ class DynamicConfig:
     small speed fluctuation and nothing reaches the downstream shaft (no ripple currents).
     In both cases the reference copy for ``torque_ripple_reduction`` is A passing the ripple
     with no cancellation by B.
+
+    ``engine_start_accel_rad_s2`` bounds the engine's start and stop speed ramps; they also
+    ask A for at most :data:`START_TORQUE_SHARE` of its envelope as the crank's inertia
+    torque (760 rad/s^2 for the sedan below A's base speed).
     """
 
     dt_mech_s: float = 2.5e-4
@@ -512,6 +536,40 @@ DETAIL_SIGNALS = (
 )
 
 
+@dataclass
+class StepperState:
+    """What :class:`DynamicStepper` carries from one controller interval to the next.
+
+    ``x`` holds the :data:`N_ROWS` copies of the 19-state vector (layout at the top of the
+    module); the rest is the controllers' memory and the run's tallies. All SI.
+    """
+
+    x: np.ndarray  # (N_ROWS, N_STATE)
+    locked: bool  # the stopped vehicle is held (downstream node locked)
+    soc: float
+    v_bus: float  # battery terminal voltage of the last step (Eq. 3.24) [V]
+    drv_int: float  # driver PI integral (Eq. 3.28) [m]
+    gov_int: float  # engine-speed governor integral [rad]
+    w_ref: float  # engine speed reference [rad/s]
+    w_ref_rate: float  # its slope over the last interval [rad/s^2]
+    w_e_prev: float  # crank speed at the last controller instant [rad/s]
+    w_hist: np.ndarray  # crank speed over the last two intervals [rad/s]
+    t_mean: float  # mean engine torque [N·m]
+    running: bool  # the engine is fuelled
+    ta_prev: float  # A's, B's and the brake's last commands and their last increments,
+    tb_prev: float  # for the C1 Hermite hold [N·m]
+    da_prev: float
+    db_prev: float
+    brk_prev: float
+    dbrk_prev: float
+    worst_theta: float  # largest crank-angle prediction error [rad]
+    n_sat: int  # intervals re-integrated with the saturating inverter
+    ss_with: float  # sums of squares of the fluctuating downstream torque [N^2 m^2]
+    ss_without: float
+    n_ripple: int  # samples in those sums
+    e_mech_prev: float  # stored mechanical energy at the last step end [J]
+
+
 class DynamicStepper:
     """The dynamic EECVT advanced one cycle step at a time (the state persists).
 
@@ -577,8 +635,8 @@ class DynamicStepper:
         t_cap = ctl.torque_capacity_nm
         kp_d, ki_d = ctl.driver_kp_s_per_m, ctl.driver_ki_per_m
 
-        # State: row 0 with B's ripple cancellation, row 1 without (same slow commands).
-        x = np.zeros((2, N_STATE))
+        # State: the N_ROWS copies (the model, B without cancellation, no ripple).
+        x = np.zeros((N_ROWS, N_STATE))
         x[:, W_D] = speed_initial_mps / ratio
         x[:, W_AS] = x[:, W_B] = x[:, W_D]
         # Pre-charge the B integrator so its current starts at zero without a transient.
@@ -590,6 +648,7 @@ class DynamicStepper:
         drv_int = 0.0
         gov_int = 0.0
         w_ref = 0.0
+        w_ref_rate = 0.0  # slope of the speed ramp over the last interval [rad/s^2]
         w_e_prev = 0.0
         w_hist = np.zeros(2 * n_sub + 1)  # crank speed over the last two intervals
         t_mean = 0.0
@@ -639,30 +698,69 @@ class DynamicStepper:
         self.kp_d = kp_d
         self.ki_d = ki_d
         self.win = win
-        self.x = x
-        self.locked = locked
-        self.soc = soc
-        self.v_bus = v_bus
-        self.drv_int = drv_int
-        self.gov_int = gov_int
-        self.w_ref = w_ref
-        self.w_e_prev = w_e_prev
-        self.w_hist = w_hist
-        self.t_mean = t_mean
-        self.running = running
-        self.ta_prev = ta_prev
-        self.tb_prev = tb_prev
-        self.da_prev = da_prev
-        self.db_prev = db_prev
-        self.brk_prev = brk_prev
-        self.dbrk_prev = dbrk_prev
-        self.worst_theta = worst_theta
-        self.n_sat = n_sat
-        self.ss_with = ss_with
-        self.ss_without = ss_without
-        self.n_ripple = n_ripple
-        self.e_mech_prev = e_mech_prev
+        self.state = StepperState(
+            x=x,
+            locked=locked,
+            soc=soc,
+            v_bus=v_bus,
+            drv_int=drv_int,
+            gov_int=gov_int,
+            w_ref=w_ref,
+            w_ref_rate=w_ref_rate,
+            w_e_prev=w_e_prev,
+            w_hist=w_hist,
+            t_mean=t_mean,
+            running=running,
+            ta_prev=ta_prev,
+            tb_prev=tb_prev,
+            da_prev=da_prev,
+            db_prev=db_prev,
+            brk_prev=brk_prev,
+            dbrk_prev=dbrk_prev,
+            worst_theta=worst_theta,
+            n_sat=n_sat,
+            ss_with=ss_with,
+            ss_without=ss_without,
+            n_ripple=n_ripple,
+            e_mech_prev=e_mech_prev,
+        )
         self.pt = pt
+
+    @property
+    def speed_mps(self) -> float:
+        """Vehicle speed now [m/s] (the downstream shaft's)."""
+        return float(self.state.x[0, W_D]) * self.ratio
+
+    @property
+    def soc(self) -> float:
+        """SOC now [-]."""
+        return float(self.state.soc)
+
+    def resolve_engine_command(
+        self,
+        speed_end_mps: float,
+        dt_s: float,
+        engine_on: bool,
+        engine_speed_rad_s: float,
+        engine_torque_nm: float,
+        grade: float = 0.0,
+    ) -> tuple[bool, float, float, int]:
+        """The engine point the powertrain's limits allow for a command over the next step.
+
+        The quasi-static step (:meth:`hevgym.powertrain.eecvt.EECVT.step`) from the present
+        speed and SOC to ``speed_end_mps`` applies the engine envelope (Eq. 5.3), A's torque
+        cap and the battery's charge window, exactly as the engine schedule of a quasi-static
+        run records them. Returns (on, speed [rad/s], torque [N·m], the step's limit flags).
+        """
+        d = self.pt.demand(self.speed_mps, float(speed_end_mps), float(dt_s), float(grade))
+        r = self.pt.step(
+            d, self.state.soc, bool(engine_on), float(engine_speed_rad_s), float(engine_torque_nm),
+            float(dt_s),
+        )  # fmt: skip
+        return (
+            bool(r.engine_on), float(r.engine_speed_rad_s), float(r.engine_torque_nm),
+            int(r.flags),
+        )  # fmt: skip
 
     def step(
         self,
@@ -673,16 +771,26 @@ class DynamicStepper:
         engine_speed_rad_s: float,
         engine_torque_nm: float,
         grade: float = 0.0,
+        resolve: bool = False,
     ) -> dict[str, float]:
         """Drive one step of the trace (linear in time) under an engine command.
 
-        ``dt_s`` must be a multiple of ``config.dt_control_s``. Returns the step's signals
+        ``dt_s`` must be a multiple of ``config.dt_control_s``. With ``resolve`` the command
+        is first limited as :meth:`resolve_engine_command` does (for a raw command, e.g. an
+        agent's action); a replayed schedule is already limited. Returns the step's signals
         under the :class:`hevgym.powertrain.eecvt.StepResult` names (energies over the
-        step, SOC and speed at its end) plus ``ripple_rms_nm`` where measured.
+        step, SOC and speed at its end; ``flags`` holds the engine limits applied) plus
+        ``ripple_rms_nm`` where measured.
         """
         n = round(float(dt_s) / self.dtc)
         if n < 1 or abs(n * self.dtc - float(dt_s)) > 1e-9:
             raise ConfigError(f"dt_s={dt_s!r} must be a multiple of dt_control_s={self.dtc:g}")
+        flags = 0
+        if resolve:
+            engine_on, engine_speed_rad_s, engine_torque_nm, qs_flags = self.resolve_engine_command(
+                speed_end_mps, dt_s, engine_on, engine_speed_rad_s, engine_torque_nm, grade
+            )
+            flags = qs_flags & ENGINE_LIMIT_FLAGS
         v_ref = np.maximum(np.linspace(float(speed_start_mps), float(speed_end_mps), n + 1), 0.0)
         dem = self.pt.demand(v_ref[:-1], v_ref[1:], self.dtc, grade)
         t_ff = np.asarray(dem.shaft_torque_nm, dtype=float)
@@ -690,6 +798,7 @@ class DynamicStepper:
             v_ref, t_ff, dt_s, grade, engine_on, engine_speed_rad_s, engine_torque_nm,
             float(speed_end_mps),
         )  # fmt: skip
+        o["flags"] = flags
         return o
 
     def advance(
@@ -703,12 +812,17 @@ class DynamicStepper:
         engine_torque: float,
         speed_ref_end: float,
         t_start: float = 0.0,
+        boost: tuple[Callable[[float, float], bool], float, float] | None = None,
     ) -> tuple[dict[str, float], dict[str, np.ndarray], list[np.ndarray]]:
         """Advance one cycle step of ``len(t_ff)`` controller intervals.
 
         ``v_ref`` holds the reference speed at the ``len(t_ff) + 1`` controller instants,
-        ``t_ff`` the trace's feed-forward shaft torque per interval. Returns the step's
-        signals (StepResult names), per-interval records (interval-end values) and the
+        ``t_ff`` the trace's feed-forward shaft torque per interval. ``boost`` =
+        ``(calls_for_boost(speed, request), speed, torque)``: while the engine is off, the
+        rule is asked at every controller interval with the vehicle's speed and the driver's
+        request; once it answers true the engine is started for the point given (the
+        multi-state controller's boost, Table 3.4) and ``o["boosted"]`` is 1. Returns the
+        step's signals (StepResult names), per-interval records (interval-end values) and the
         detail rows inside ``config.detail_window_s``.
         """
         cfg = self.cfg
@@ -746,29 +860,7 @@ class DynamicStepper:
         kp_d = self.kp_d
         ki_d = self.ki_d
         win = self.win
-        x = self.x
-        locked = self.locked
-        soc = self.soc
-        v_bus = self.v_bus
-        drv_int = self.drv_int
-        gov_int = self.gov_int
-        w_ref = self.w_ref
-        w_e_prev = self.w_e_prev
-        w_hist = self.w_hist
-        t_mean = self.t_mean
-        running = self.running
-        ta_prev = self.ta_prev
-        tb_prev = self.tb_prev
-        da_prev = self.da_prev
-        db_prev = self.db_prev
-        brk_prev = self.brk_prev
-        dbrk_prev = self.dbrk_prev
-        worst_theta = self.worst_theta
-        n_sat = self.n_sat
-        ss_with = self.ss_with
-        ss_without = self.ss_without
-        n_ripple = self.n_ripple
-        e_mech_prev = self.e_mech_prev
+        st = self.state
         nj = len(t_ff)
         rec = {f: np.zeros(nj) for f in TRACE_SIGNALS}
         detail_rows: list[np.ndarray] = []
@@ -784,86 +876,108 @@ class DynamicStepper:
         f_grade = np.zeros(nj)
         td0 = np.empty((nj, n_sub + 1))
         td1 = np.empty((nj, n_sub + 1))
+        td2 = np.empty((nj, n_sub + 1))
         brake_extra = 0.0
         steady = True
         req_sum = err_max = 0.0
         # B's torque window, evaluated at the step's start speed and at the trace's end
         # speed and interpolated in time (a window that jumps would jolt the shafts).
-        wd_pair = np.array([float(x[0, W_D]), speed_ref_end / ratio])
-        wa_pair = float(x[0, W_E]) - wd_pair
-        lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, float(engine_torque), soc, v_bus)
+        wd_pair = np.array([float(st.x[0, W_D]), speed_ref_end / ratio])
+        wa_pair = float(st.x[0, W_E]) - wd_pair
+        lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, float(engine_torque), st.soc, st.v_bus)
         a_env = float(machine_model.max_torque_nm(ma, wa_pair[0]))
         on_k, w_k, tq_k = bool(engine_on), float(engine_speed), float(engine_torque)
+        boosted = False
         for jj in range(nj):
-            x0 = x[0]
+            x0 = st.x[0]
             wd = float(x0[W_D])
             speed = wd * ratio
             # Parking brake: hold a stopped vehicle while the trace is stopped.
-            if locked and v_ref[jj + 1] > 0.0:
-                locked = False
-            if not locked and v_ref[jj] <= 0.0 and v_ref[jj + 1] <= 0.0 and speed < 0.05:
-                brake_extra += _stop_downstream(tor, x)
-                locked = True
+            if st.locked and v_ref[jj + 1] > 0.0:
+                st.locked = False
+            if not st.locked and v_ref[jj] <= 0.0 and v_ref[jj + 1] <= 0.0 and speed < 0.05:
+                brake_extra += _stop_downstream(tor, st.x)
+                st.locked = True
                 wd = speed = 0.0
             # Driver (Eq. 3.27-3.29) with the trace's feed-forward.
             err = float(v_ref[jj]) - speed
-            u_fb = kp_d * err + ki_d * (drv_int + err * dtc)
+            u_fb = kp_d * err + ki_d * (st.drv_int + err * dtc)
             if -1.0 < u_fb < 1.0:
-                drv_int += err * dtc
+                st.drv_int += err * dtc
             u_fb = min(max(u_fb, -1.0), 1.0)
-            t_dr = 0.0 if locked else float(t_ff[jj]) + t_cap * u_fb
+            t_dr = 0.0 if st.locked else float(t_ff[jj]) + t_cap * u_fb
             req_sum += t_dr
             err_max = max(err_max, abs(err))
+            if boost is not None and not on_k and not st.locked and boost[0](speed, t_dr):
+                # The driver's request calls for boost: start the engine for the rest of the
+                # step; B's window and A's envelope follow the new engine point.
+                on_k, w_k, tq_k = True, float(boost[1]), float(boost[2])
+                boosted = True
+                wa_pair = w_k - wd_pair
+                lo_pair, hi_pair = _b_window(v, wd_pair, wa_pair, tq_k, st.soc, st.v_bus)
+                a_env = float(machine_model.max_torque_nm(ma, wa_pair[0]))
             # Engine state machine (start by A, fuel once at speed, stop by A).
             w_e = float(x0[W_E])
             w_target = w_k if on_k else 0.0
-            step_w = cfg.engine_start_accel_rad_s2 * dtc
-            w_ref_new = (
-                min(w_ref + step_w, w_target) if w_ref < w_target else max(w_ref - step_w, w_target)
-            )
+            # The speed ramp (start and stop) asks A for at most START_TORQUE_SHARE of its
+            # envelope as the inertia torque, leaving the rest to the governor's feedback: a
+            # ramp A cannot follow would saturate it and wind the governor up (overshoot).
+            ramp = min(cfg.engine_start_accel_rad_s2, START_TORQUE_SHARE * a_env / j_side)
+            step_w = ramp * dtc
+            if st.w_ref < w_target:
+                w_ref_new = min(st.w_ref + step_w, w_target)
+            else:
+                w_ref_new = max(st.w_ref - step_w, w_target)
             if on_k and abs(w_ref_new - w_k) < 1e-9 and w_e > 0.95 * w_k:
-                running = True
-            t_target = tq_k if (on_k and running) else 0.0
+                st.running = True
+            t_target = tq_k if (on_k and st.running) else 0.0
             step_t = cfg.engine_torque_rate_nm_s * dtc
             t_mean_new = (
-                min(t_mean + step_t, t_target)
-                if t_mean < t_target
-                else max(t_mean - step_t, t_target)
+                min(st.t_mean + step_t, t_target)
+                if st.t_mean < t_target
+                else max(st.t_mean - step_t, t_target)
             )
             if not on_k and t_mean_new <= 0.0:
-                running = False
-            if not (on_k and running and t_mean == tq_k and t_mean_new == tq_k):
+                st.running = False
+            if not (on_k and st.running and st.t_mean == tq_k and t_mean_new == tq_k):
                 steady = False
             # Speed governor through A (Section 3.3.1: T_A = -T_E in the steady state).
             # The governor sees the crank speed averaged over one firing period (the last
             # samples), so the firing-frequency wobble is not aliased into A's command.
+            # The average lags the present by half its window: on a ramp it is compared with
+            # the reference as it was at the window's centre.
             if w_e > 1.0:
-                n_avg = min(max(round(2.0 * np.pi / (order * w_e * h)), 1), w_hist.size)
-                w_gov = float(np.mean(w_hist[-n_avg:]))
+                n_avg = min(max(round(2.0 * np.pi / (order * w_e * h)), 1), st.w_hist.size)
+                w_gov = float(np.mean(st.w_hist[-n_avg:]))
+                lag = 0.5 * (n_avg - 1) * h
             else:
-                w_gov = w_e
-            err_w = w_ref_new - w_gov
-            gov_int += err_w * dtc
-            t_gov = kp_g * err_w + ki_g * gov_int + j_side * (w_ref_new - w_ref) / dtc
-            ta_new = min(max(-t_mean_new + t_gov, -a_env), a_env)
+                w_gov, lag = w_e, 0.0
+            err_w = st.w_ref - st.w_ref_rate * lag - w_gov
+            t_ff_gov = j_side * (w_ref_new - st.w_ref) / dtc - t_mean_new
+            ta_raw = t_ff_gov + kp_g * err_w + ki_g * (st.gov_int + err_w * dtc)
+            # Conditional integration (anti-windup): not while A saturates in the error's
+            # direction.
+            if not ((ta_raw >= a_env and err_w > 0.0) or (ta_raw <= -a_env and err_w < 0.0)):
+                st.gov_int += err_w * dtc
+            ta_new = min(max(t_ff_gov + kp_g * err_w + ki_g * st.gov_int, -a_env), a_env)
             # B: the downstream torque request plus A's stator torque (Eq. 3.7).
             tb_req = t_dr + ta_new
             f_win = (jj + 1) / nj
             b_lo = float(lo_pair[0] + (lo_pair[1] - lo_pair[0]) * f_win)
             b_hi = float(hi_pair[0] + (hi_pair[1] - hi_pair[0]) * f_win)
             t_brk = 0.0
-            if not locked and tb_req < b_lo:
+            if not st.locked and tb_req < b_lo:
                 t_brk = (b_lo - tb_req) if wd > 0.0 else 0.0
                 tb_req = b_lo
             tb_new = min(max(tb_req, b_lo), b_hi)
-            if locked:
+            if st.locked:
                 # The parking brake takes over A's stator reaction, as in EECVT.step; B hands
                 # it over at a limited rate (a torque step would ring the shafts).
                 step_b = cfg.brake_handover_rate_nm_s * dtc
-                tb_new = min(max(0.0, tb_prev - step_b), tb_prev + step_b)
-            mode = MODE_LOCKED if locked else (MODE_DRIVE if t_dr >= 0.0 else MODE_REGEN)
+                tb_new = min(max(0.0, st.tb_prev - step_b), st.tb_prev + step_b)
+            mode = MODE_LOCKED if st.locked else (MODE_DRIVE if t_dr >= 0.0 else MODE_REGEN)
             eta = tor.eta_eff(mode)
-            if locked:
+            if st.locked:
                 fr = fa = fg = 0.0
                 load = 0.0
             else:
@@ -871,13 +985,13 @@ class DynamicStepper:
                 fr, fa, fg = float(rl.rolling_n), float(rl.aero_n), float(rl.grade_n)
                 load = (fr + fa + fg) * ratio / eta
             # Fine inputs: engine torque with ripple, current commands with feed-forward.
-            tm = t_mean + (t_mean_new - t_mean) * frac
+            tm = st.t_mean + (t_mean_new - st.t_mean) * frac
             # Crank angle over the interval, extrapolated from the measured speed and the
             # last interval's acceleration.
-            alpha = (w_e - w_e_prev) / dtc
+            alpha = (w_e - st.w_e_prev) / dtc
             theta = float(x0[TH_E]) + w_e * tk + 0.5 * alpha * tk * tk
-            w_e_prev = w_e
-            if running or t_mean > 0.0 or t_mean_new > 0.0:
+            st.w_e_prev = w_e
+            if st.running or st.t_mean > 0.0 or t_mean_new > 0.0:
                 # One call on the grid extended by a sample each side gives r and d2r/dt2.
                 tm_x = np.concatenate([[tm[0]], tm, [tm[-1]]])
                 th_x = float(x0[TH_E]) + w_e * tk_x + 0.5 * alpha * tk_x * tk_x
@@ -889,14 +1003,12 @@ class DynamicStepper:
                 comp = 0.0
             # C1 (cubic Hermite) hold of the slow commands: a ramp with kinks every interval
             # would ring the shafts.
-            ta = hm[0] * ta_prev + hm[1] * da_prev + hm[2] * ta_new + hm[3] * (ta_new - ta_prev)
-            tb = hm[0] * tb_prev + hm[1] * db_prev + hm[2] * tb_new + hm[3] * (tb_new - tb_prev)
+            ta = _hermite(hm, st.ta_prev, st.da_prev, ta_new)
+            tb = _hermite(hm, st.tb_prev, st.db_prev, tb_new)
             u0 = np.empty((n_sub + 1, N_FOH))
-            u0[:, 3] = (
-                hm[0] * brk_prev + hm[1] * dbrk_prev + hm[2] * t_brk + hm[3] * (t_brk - brk_prev)
-            )
+            u0[:, 3] = _hermite(hm, st.brk_prev, st.dbrk_prev, t_brk)
             np.maximum(u0[:, 3], 0.0, out=u0[:, 3])  # a brake cannot drive
-            if locked:
+            if st.locked:
                 u0[:, 3] = 0.0
             u0[:, 0] = tm + rip
             u0[:, 1] = (ta - held * rip) / kt_a
@@ -905,15 +1017,19 @@ class DynamicStepper:
             # The reference copy: A passes the ripple on, B does not cancel it.
             u1[:, 1] = (ta - rip) / kt_a
             u1[:, 2] = tb / kt_b
+            # The ripple-free copy: the same slow commands without any ripple.
+            u2 = u1.copy()
+            u2[:, 0] = tm
+            u2[:, 1] = ta / kt_a
             we_a = pa * float(x0[W_AR] - x0[W_AS])
             we_b = pb * float(x0[W_B])
             _, g0t, g1t, gc, powers = lm.discrete(we_a, we_b, mode)
-            uu = np.stack([u0, u1])
+            uu = np.stack([u0, u1, u2])
             g = uu[:, :-1] @ g0t + (uu[:, 1:] - uu[:, :-1]) @ g1t + load * gc
-            xx = lm.propagate(x, g, powers)
+            xx = lm.propagate(st.x, g, powers)
             # Saturation check on the PI output (row 0), exact with the duty cycles.
             sat = False
-            rv = v_bus / foc.SQRT3
+            rv = st.v_bus / foc.SQRT3
             for off, gains, col, pp in ((IA, lm.gains_a, 1, pa), (IB, lm.gains_b, 2, pb)):
                 vd, vq = foc.rotor_voltage_command(
                     gains, xx[0, :, off], xx[0, :, off + 1], xx[0, :, off + 2],
@@ -921,35 +1037,36 @@ class DynamicStepper:
                 )  # fmt: skip
                 if np.max(vd * vd + vq * vq) > rv * rv:
                     th_e = pp * (xx[0, :, TH_A] if off == IA else xx[0, :, TH_B])
-                    _, _, s = foc.applied_rotor_voltage(vd, vq, th_e, v_bus)
+                    _, _, s = foc.applied_rotor_voltage(vd, vq, th_e, st.v_bus)
                     sat = sat or bool(np.any(s))
             if sat:
-                n_sat += 1
-                xx = _saturated_interval(lm, x, u0, u1, load, mode, we_a, we_b, v_bus, cfg)
-            x = xx[:, -1].copy()
+                st.n_sat += 1
+                xx = _saturated_interval(lm, st.x, uu, load, mode, we_a, we_b, st.v_bus, cfg)
+            st.x = xx[:, -1].copy()
             # Downstream may not roll backwards under the brakes.
-            if not locked and x[0, W_D] < 0.0 and t_brk > 0.0:
-                brake_extra += _stop_downstream(tor, x)
-            if running:  # the ripple is evaluated at the extrapolated crank angle
+            if not st.locked and st.x[0, W_D] < 0.0 and t_brk > 0.0:
+                brake_extra += _stop_downstream(tor, st.x)
+            if st.running:  # the ripple is evaluated at the extrapolated crank angle
                 pred_err = float(np.max(np.abs(xx[0, :, TH_E] - theta)))
-                worst_theta = max(worst_theta, pred_err)
+                st.worst_theta = max(st.worst_theta, pred_err)
             # Keep the angles small (ripple and Park transforms are periodic in them).
             for idx, period in ((TH_E, 4.0 * np.pi), (TH_A, 2.0 * np.pi), (TH_B, 2.0 * np.pi)):
-                shift = math.floor(x[0, idx] / period) * period
-                x[:, idx] -= shift
+                shift = math.floor(st.x[0, idx] / period) * period
+                st.x[:, idx] -= shift
             # Record.
             xs[jj] = xx[0]
-            w_hist[:n_sub] = w_hist[n_sub:-1]
-            w_hist[n_sub:] = xx[0, :, W_E]
+            st.w_hist[:n_sub] = st.w_hist[n_sub:-1]
+            st.w_hist[n_sub:] = xx[0, :, W_E]
             te_s[jj] = u0[:, 0]
             tm_s[jj] = tm
-            fuel_on[jj] = running
+            fuel_on[jj] = st.running
             t_ext[jj] = load
             t_brk_a[jj] = u0[:, 3]
             eta_a[jj] = eta
             f_roll[jj], f_aero[jj], f_grade[jj] = fr, fa, fg
             td0[jj] = k3 * xx[0, :, D3] + c3 * (xx[0, :, W_B] - xx[0, :, W_D])
             td1[jj] = k3 * xx[1, :, D3] + c3 * (xx[1, :, W_B] - xx[1, :, W_D])
+            td2[jj] = k3 * xx[2, :, D3] + c3 * (xx[2, :, W_B] - xx[2, :, W_D])
             rec["time_s"][jj] = t_start + dtc * (jj + 1)
             rec["b_torque_nm"][jj] = kt_b * xx[0, -1, IB + 1]
             rec["b_torque_no_cancel_nm"][jj] = kt_b * xx[1, -1, IB + 1]
@@ -965,9 +1082,10 @@ class DynamicStepper:
                          kt_b * xx[0, :, IB + 1], td0[jj], kt_b * xx[1, :, IB + 1], td1[jj]]
                     )
                 )  # fmt: skip
-            da_prev, db_prev = ta_new - ta_prev, tb_new - tb_prev
-            dbrk_prev, brk_prev = t_brk - brk_prev, t_brk
-            ta_prev, tb_prev, t_mean, w_ref = ta_new, tb_new, t_mean_new, w_ref_new
+            st.da_prev, st.db_prev = ta_new - st.ta_prev, tb_new - st.tb_prev
+            st.dbrk_prev, st.brk_prev = t_brk - st.brk_prev, t_brk
+            st.w_ref_rate = (w_ref_new - st.w_ref) / dtc
+            st.ta_prev, st.tb_prev, st.t_mean, st.w_ref = ta_new, tb_new, t_mean_new, w_ref_new
 
         # --- bookkeeping of the cycle step (vectorised over its fine samples) -------------
         w_e_s = xs[:, :, W_E]
@@ -979,7 +1097,7 @@ class DynamicStepper:
         pba = foc.bus_power_w(ma, xs[:, :, IA], xs[:, :, IA + 1], w_a_s)
         pbb = foc.bus_power_w(mb, xs[:, :, IB], xs[:, :, IB + 1], w_b_s)
         p_bus = pba + pbb + v.accessory_power_w
-        batt = battery_model.solve(bp, soc, p_bus)
+        batt = battery_model.solve(bp, st.soc, p_bus)
         fuel_rate = np.where(fuel_on[:, None], engine_model.fuel_rate_kg_s(eng, tm_s, w_e_s), 0.0)
         dur = float(dt_s)
 
@@ -1007,10 +1125,10 @@ class DynamicStepper:
             + c3 * (w_b_s - w_d_s) ** 2
         )
         e_brk = integ(t_brk_a * w_d_s) + brake_extra
-        e_mech = _mechanical_energy(tor, x[0])
-        soc_new = soc - charge / bp.capacity_c
+        e_mech = _mechanical_energy(tor, st.x[0])
+        soc_new = st.soc - charge / bp.capacity_c
         o: dict[str, float] = {}
-        o["speed_mps"] = float(x[0, W_D]) * ratio
+        o["speed_mps"] = float(st.x[0, W_D]) * ratio
         o["speed_ref_mps"] = speed_ref_end
         o["speed_error_mps"] = o["speed_ref_mps"] - o["speed_mps"]
         o["accel_mps2"] = (o["speed_mps"] - float(xs[0, 0, W_D]) * ratio) / dur
@@ -1037,6 +1155,10 @@ class DynamicStepper:
         o["battery_voltage_v"] = integ(batt.terminal_voltage_v) / dur
         o["soc"] = soc_new
         o["flags"] = 0
+        o["boosted"] = float(boosted)
+        o["engine_command_on"] = float(on_k)
+        o["engine_command_speed_rad_s"] = w_k
+        o["engine_command_torque_nm"] = tq_k
         o["request_nm"] = req_sum / nj
         u_req = min(max(o["request_nm"] / t_cap, -1.0), 1.0)  # Eq. 3.27-3.29 read back
         o["throttle"] = max(u_req, 0.0)
@@ -1048,7 +1170,7 @@ class DynamicStepper:
         o["energy_aero_j"] = e_aero
         o["energy_rolling_j"] = e_roll
         o["energy_grade_j"] = e_grade
-        o["energy_kinetic_j"] = e_mech - e_mech_prev
+        o["energy_kinetic_j"] = e_mech - st.e_mech_prev
         o["energy_friction_brake_j"] = e_brk
         o["energy_engine_loss_j"] = e_fuel - e_engine
         o["energy_machine_a_loss_j"] = e_pba - e_ma
@@ -1056,14 +1178,14 @@ class DynamicStepper:
         o["energy_battery_loss_j"] = integ(batt.loss_w)
         o["energy_final_drive_loss_j"] = e_fd + e_damp
         o["energy_accessory_j"] = v.accessory_power_w * dur
-        e_mech_prev = e_mech
-        soc = soc_new
-        v_bus = o["battery_voltage_v"]
+        st.e_mech_prev = e_mech
+        st.soc = soc_new
+        st.v_bus = o["battery_voltage_v"]
         # Ripple metric over steps where the engine ran at its scheduled point throughout.
         if steady and on_k:
             period = 2.0 * np.pi / (order * max(w_k, 1.0))
             nwin = max(round(period / h), 2)
-            for td, acc in ((td0, 0), (td1, 1)):
+            for td, acc in ((td0 - td2, 0), (td1 - td2, 1)):
                 sig = np.concatenate([td[:, :-1].ravel(), td[-1:, -1]])
                 if sig.size <= 2 * nwin:
                     continue
@@ -1071,36 +1193,13 @@ class DynamicStepper:
                 lo = nwin // 2
                 fl = sig[lo : lo + ma_.size] - ma_
                 if acc == 0:
-                    ss_with += float(np.sum(fl * fl))
-                    n_ripple += fl.size
+                    st.ss_with += float(np.sum(fl * fl))
+                    st.n_ripple += fl.size
                     o["ripple_rms_nm"] = math.sqrt(float(np.mean(fl * fl)))
                 else:
-                    ss_without += float(np.sum(fl * fl))
+                    st.ss_without += float(np.sum(fl * fl))
                     o["ripple_rms_no_cancel_nm"] = math.sqrt(float(np.mean(fl * fl)))
 
-        self.x = x
-        self.locked = locked
-        self.soc = soc
-        self.v_bus = v_bus
-        self.drv_int = drv_int
-        self.gov_int = gov_int
-        self.w_ref = w_ref
-        self.w_e_prev = w_e_prev
-        self.w_hist = w_hist
-        self.t_mean = t_mean
-        self.running = running
-        self.ta_prev = ta_prev
-        self.tb_prev = tb_prev
-        self.da_prev = da_prev
-        self.db_prev = db_prev
-        self.brk_prev = brk_prev
-        self.dbrk_prev = dbrk_prev
-        self.worst_theta = worst_theta
-        self.n_sat = n_sat
-        self.ss_with = ss_with
-        self.ss_without = ss_without
-        self.n_ripple = n_ripple
-        self.e_mech_prev = e_mech_prev
         return o, rec, detail_rows
 
 
@@ -1109,10 +1208,11 @@ def run_dynamic(
     cycle: DriveCycle,
     schedule: Schedule | None = None,
     *,
+    controller: str = "replay",
     config: DynamicConfig | None = None,
     soc_initial: float | None = None,
 ) -> DynamicResult:
-    """Simulate the dynamic EECVT over a drive cycle under an engine schedule.
+    """Simulate the dynamic EECVT over a drive cycle under an engine schedule or controller.
 
     Parameters
     ----------
@@ -1121,8 +1221,19 @@ def run_dynamic(
     cycle
         Drive cycle; every interval must be a multiple of ``config.dt_control_s``.
     schedule
-        Engine on/off and operating point per cycle interval. When None it is taken from a
-        quasi-static run (:func:`hevgym.powertrain.dynamic_schedule.quasi_static_run`).
+        ``controller="replay"``: engine on/off and operating point per cycle interval. When
+        None it is taken from a quasi-static run
+        (:func:`hevgym.powertrain.dynamic_schedule.quasi_static_run`).
+    controller
+        ``"replay"``: follow ``schedule``. ``"rule"``: the multi-state controller of
+        Section 3.3.2 (:class:`hevgym.controllers.rule_based.MultiStateController`) decides
+        inside the dynamic loop, from the dynamic model's own state: at the start of each
+        cycle step from the vehicle's speed and the driver's mean request over the last
+        step (as the forward-facing quasi-static run does), at every controller interval
+        whether the driver's request calls for boost, and after each step its SOC
+        hysteresis from the dynamic SOC. The engine point is limited as
+        :meth:`DynamicStepper.resolve_engine_command` describes. ``steps`` then also holds
+        ``state`` and ``soc_mode``, and ``schedule`` the commands it gave.
     config
         Integration and control settings (:class:`DynamicConfig`).
     soc_initial
@@ -1147,9 +1258,20 @@ def run_dynamic(
     start_wall = time.perf_counter()
     cfg = DynamicConfig() if config is None else config
     soc0 = float(vehicle.soc_initial if soc_initial is None else soc_initial)
-    if schedule is None:
-        schedule = quasi_static_run(vehicle, cycle, soc0).schedule
     n_steps = cycle.n_steps
+    if controller not in ("replay", "rule"):
+        raise ConfigError(f"controller={controller!r} is not one of 'replay', 'rule'")
+    if controller == "rule":
+        if schedule is not None:
+            raise ConfigError("controller='rule' decides the engine itself: give schedule=None")
+        # Filled in as the controller decides.
+        schedule = Schedule(np.zeros(n_steps, bool), np.zeros(n_steps), np.zeros(n_steps))
+        rule = MultiStateController(vehicle)
+        rule.reset(soc0)
+    else:
+        rule = None
+        if schedule is None:
+            schedule = quasi_static_run(vehicle, cycle, soc0).schedule
     for name, arr in zip(Schedule._fields, schedule, strict=True):
         if np.shape(arr) != (n_steps,):
             raise ConfigError(
@@ -1163,7 +1285,9 @@ def run_dynamic(
         )
     dtc = cfg.dt_control_s
 
-    # Trace: PCHIP-smoothed speed (C1) at every controller instant; feed-forward torque.
+    # Trace: the cycle's samples joined by straight lines (constant acceleration over each
+    # cycle step, as the quasi-static step and the forward driver of hevgym.sim assume) at
+    # every controller instant; feed-forward torque.
     n_int = int(per_step.sum())
     t_int = cycle.time_s[0] + dtc * np.arange(n_int + 1)
     # Times are rebuilt from step boundaries so non-uniform cycles stay aligned.
@@ -1171,7 +1295,7 @@ def run_dynamic(
     for k in range(n_steps):
         t_int[bounds[k] : bounds[k + 1]] = cycle.time_s[k] + dtc * np.arange(per_step[k])
     t_int[-1] = cycle.time_s[-1]
-    v_ref = np.maximum(PchipInterpolator(cycle.time_s, cycle.speed_mps)(t_int), 0.0)
+    v_ref = np.maximum(np.interp(t_int, cycle.time_s, cycle.speed_mps), 0.0)
     stepper = DynamicStepper(vehicle, cfg, soc0, speed_initial_mps=float(v_ref[0]))
     step_of = np.repeat(np.arange(n_steps), per_step)
     grade_int = cycle.grade[step_of]
@@ -1186,13 +1310,39 @@ def run_dynamic(
     trace["soc_initial"] = np.array([soc0])
     step_rms = np.full((2, n_steps), np.nan)
     detail_rows: list[np.ndarray] = []
+    if rule is not None:
+        out["state"] = np.zeros(n_steps, dtype=int)
+        out["soc_mode"] = np.zeros(n_steps, dtype=int)
+        request = 0.0
     for k in range(n_steps):
         a, b = bounds[k], bounds[k + 1]
+        boost = None
+        dt_k, grade_k, v_end = float(dt_steps[k]), float(cycle.grade[k]), float(v_ref[b])
+        if rule is not None:
+            mode = rule.mode
+            state, on, w, t = rule.decide(stepper.speed_mps, request)
+            if on:
+                on, w, t, _ = stepper.resolve_engine_command(v_end, dt_k, on, w, t, grade_k)
+            if mode == MODE_NORMAL and state != BOOST:
+                _, w_b, t_b = rule.engine_command(BOOST)
+                _, w_b, t_b, _ = stepper.resolve_engine_command(
+                    v_end, dt_k, True, float(w_b), float(t_b), grade_k
+                )
+                boost = (rule.calls_for_boost, w_b, t_b)
+        else:
+            on, w, t = bool(sched_on[k]), float(sched_w[k]), float(sched_t[k])
         o, rec, rows = stepper.advance(
-            v_ref[a : b + 1], t_ff[a:b], float(dt_steps[k]), float(cycle.grade[k]),
-            bool(sched_on[k]), float(sched_w[k]), float(sched_t[k]),
-            float(cycle.speed_mps[k + 1]), t_start=float(cycle.time_s[k]),
+            v_ref[a : b + 1], t_ff[a:b], dt_k, grade_k, on, w, t,
+            float(cycle.speed_mps[k + 1]), t_start=float(cycle.time_s[k]), boost=boost,
         )  # fmt: skip
+        if rule is not None:
+            out["state"][k] = BOOST if o["boosted"] else state
+            out["soc_mode"][k] = mode
+            sched_on[k] = bool(o["engine_command_on"])
+            sched_w[k] = o["engine_command_speed_rad_s"]
+            sched_t[k] = o["engine_command_torque_nm"]
+            request = o["request_nm"]
+            rule.observe_soc(o["soc"])
         for f in STEP_SIGNALS:
             out[f][k] = o[f]
         step_rms[0, k] = o.get("ripple_rms_nm", np.nan)
@@ -1203,9 +1353,10 @@ def run_dynamic(
 
     trace["ripple_rms_step_nm"] = step_rms[0]
     trace["ripple_rms_step_no_cancel_nm"] = step_rms[1]
-    n_ripple = stepper.n_ripple
-    rms_with = math.sqrt(stepper.ss_with / n_ripple) if n_ripple else 0.0
-    rms_without = math.sqrt(stepper.ss_without / n_ripple) if n_ripple else 0.0
+    st = stepper.state
+    n_ripple = st.n_ripple
+    rms_with = math.sqrt(st.ss_with / n_ripple) if n_ripple else 0.0
+    rms_without = math.sqrt(st.ss_without / n_ripple) if n_ripple else 0.0
     reduction = 1.0 - rms_with / rms_without if rms_without > 0 else float("nan")
     terms = {
         name[len("energy_") : -len("_j")]: out[name] for name in out if name.startswith("energy_")
@@ -1226,14 +1377,23 @@ def run_dynamic(
         torque_ripple_reduction=float(reduction),
         ripple_rms_with_nm=rms_with,
         ripple_rms_without_nm=rms_without,
-        n_saturated_intervals=stepper.n_sat,
-        crank_angle_prediction_error_rad=stepper.worst_theta,
+        n_saturated_intervals=st.n_sat,
+        crank_angle_prediction_error_rad=st.worst_theta,
         wall_s=time.perf_counter() - start_wall,
         trace=trace,
         detail=detail,
         schedule=schedule,
         config=cfg,
     )
+
+
+def _hermite(hm: np.ndarray, prev: float, slope: float, new: float) -> np.ndarray:
+    """C1 cubic Hermite hold of a command across one controller interval.
+
+    From ``prev`` (leaving with the last interval's increment ``slope``) to ``new``
+    (arriving with the increment ``new - prev``), at the fine samples weighted by ``hm``.
+    """
+    return hm[0] * prev + hm[1] * slope + hm[2] * new + hm[3] * (new - prev)
 
 
 def _stop_downstream(tor: Torsional, x: np.ndarray) -> float:
@@ -1272,7 +1432,7 @@ def _b_window(v: VehicleParams, w_d, w_a, engine_torque_nm: float, soc: float, v
     return lo, np.maximum(hi, lo)
 
 
-def _saturated_interval(lm: LinearModel, x, u0, u1, load, mode, we_a, we_b, v_bus, cfg):
+def _saturated_interval(lm: LinearModel, x, uu, load, mode, we_a, we_b, v_bus, cfg):
     """Re-integrate one controller interval with the saturating averaged inverter.
 
     Sub-steps of ``dt_mech_s / saturation_substeps`` (about 20 us, a PWM half-period) with
@@ -1281,26 +1441,25 @@ def _saturated_interval(lm: LinearModel, x, u0, u1, load, mode, we_a, we_b, v_bu
     do not integrate while their bridge saturates (anti-windup). The discrete loop gain
     ``k_p tau / L`` stays below 1.
     """
-    n_sub = u0.shape[0] - 1
+    rows, n_sub = uu.shape[0], uu.shape[1] - 1
     m = cfg.saturation_substeps
     tau = cfg.dt_mech_s / m
     phit, gt = lm.open_loop(we_a, we_b, mode, tau)
     v = lm.vehicle
-    xx = np.empty((2, n_sub + 1, N_STATE))
+    xx = np.empty((rows, n_sub + 1, N_STATE))
     xx[:, 0] = x
     xc = x.copy()
-    uu = np.stack([u0, u1])  # (2, n_sub+1, N_FOH)
     # Both machines at once: columns (A, B) of the current, integrator and angle states.
     cd, cq, czd, czq = [IA, IB], [IA + 1, IB + 1], [IA + 2, IB + 2], [IA + 3, IB + 3]
     kp = np.array([lm.gains_a.kp_ohm, lm.gains_b.kp_ohm])
     ki = np.array([lm.gains_a.ki_ohm_per_s, lm.gains_b.ki_ohm_per_s])
     pole_pairs = np.array([0.5 * v.machine_a.poles, 0.5 * v.machine_b.poles])
-    inp = np.empty((2, 6))
+    inp = np.empty((rows, 6))
     for i in range(n_sub):
         for s in range(m):
             f = s / m
-            u = uu[:, i] + (uu[:, i + 1] - uu[:, i]) * f  # (2, N_FOH)
-            icmd = u[:, 1:3]  # i_q* of A and B, shape (2 rows, 2 machines)
+            u = uu[:, i] + (uu[:, i + 1] - uu[:, i]) * f  # (rows, N_FOH)
+            icmd = u[:, 1:3]  # i_q* of A and B, shape (rows, 2 machines)
             i_d, i_q = xc[:, cd], xc[:, cq]
             vd = -kp * i_d + ki * xc[:, czd]  # Eq. 3.18-3.19 PI, i_d* = 0
             vq = kp * (icmd - i_q) + ki * xc[:, czq]
@@ -1322,17 +1481,19 @@ def _saturated_interval(lm: LinearModel, x, u0, u1, load, mode, we_a, we_b, v_bu
 # --- hevgym.simulate(..., fidelity="dynamic") ----------------------------------------------
 
 _SIM_OPTIONS = ("driver_substep_s", "driver_capacity", "soc_tolerance", "shortfall")
+ENGINE_SCHEDULES = ("rule", "replay")
 
 
 def run_for_sim(spec: Any) -> Any:
     """Runner of :func:`hevgym.sim.simulate` for ``fidelity="dynamic"``.
 
-    The engine schedule is the rule-based controller's, replayed from the quasi-static run
-    of the same :class:`hevgym.sim.SimSpec` (its on/off decisions, speeds and torques per
-    step, and its ``state`` and ``mode`` signals). Options named like
-    :class:`DynamicConfig` fields configure the dynamic model; the quasi-static options are
-    passed to the schedule run. The Trajectory gets ``torque_ripple_reduction`` as an
-    attribute and in its notes.
+    Option ``engine_schedule``: ``"rule"`` (default) runs the multi-state controller of
+    Section 3.3.2 inside the dynamic loop (``run_dynamic(..., controller="rule")``);
+    ``"replay"`` replays the engine decisions of the quasi-static rule-based run of the same
+    :class:`hevgym.sim.SimSpec` (its on/off decisions, speeds and torques per step, and its
+    ``state`` and ``soc_mode`` signals; ``mode`` and the quasi-static options select that
+    run). Options named like :class:`DynamicConfig` fields configure the dynamic model. The
+    Trajectory gets ``torque_ripple_reduction`` as an attribute and in its notes.
     """
     import dataclasses as dc
 
@@ -1344,29 +1505,43 @@ def run_for_sim(spec: Any) -> Any:
             "powertrain only; use fidelity='quasi-static' for failure modes"
         )
     dyn_keys = {f.name for f in dc.fields(DynamicConfig)}
-    unknown = sorted(set(spec.options) - dyn_keys - set(_SIM_OPTIONS))
+    known = dyn_keys | set(_SIM_OPTIONS) | {"engine_schedule"}
+    unknown = sorted(set(spec.options) - known)
     if unknown:
         raise TypeError(f"simulate(fidelity='dynamic') got unexpected keyword(s) {unknown}")
+    how = spec.options.get("engine_schedule", "rule")
+    if how not in ENGINE_SCHEDULES:
+        raise ConfigError(f"engine_schedule={how!r} is not one of {list(ENGINE_SCHEDULES)}")
     cfg = DynamicConfig(**{k: v for k, v in spec.options.items() if k in dyn_keys})
-    qs_opts = {k: v for k, v in spec.options.items() if k in _SIM_OPTIONS}
-    qs_spec = dc.replace(spec, options=qs_opts)
-    qs = sim.run_backward(qs_spec) if spec.mode == "backward" else sim.run_forward(qs_spec)
-    sig = qs.signals
-    sched = Schedule(
-        np.asarray(sig["engine_on"], dtype=bool),
-        np.asarray(sig["engine_speed_rad_s"], dtype=float),
-        np.asarray(sig["engine_torque_nm"], dtype=float),
-    )
-    r = run_dynamic(spec.vehicle, spec.cycle, sched, config=cfg, soc_initial=spec.soc_initial)
-    signals = dict(r.steps)
+    if how == "rule":
+        if spec.mode != "forward":
+            raise ConfigError(
+                f"mode={spec.mode!r}: fidelity='dynamic' with engine_schedule='rule' drives "
+                "the trace with its own PI driver (forward-facing); mode='backward' only "
+                "selects the quasi-static run that engine_schedule='replay' replays"
+            )
+        r = run_dynamic(spec.vehicle, spec.cycle, controller="rule", config=cfg,
+                        soc_initial=spec.soc_initial)  # fmt: skip
+        signals = dict(r.steps)
+        note = "multi-state rule-based controller (Section 3.3.2) inside the dynamic loop"
+    else:
+        qs_opts = {k: v for k, v in spec.options.items() if k in _SIM_OPTIONS}
+        qs_spec = dc.replace(spec, options=qs_opts)
+        qs = sim.run_backward(qs_spec) if spec.mode == "backward" else sim.run_forward(qs_spec)
+        sig = qs.signals
+        sched = Schedule(
+            np.asarray(sig["engine_on"], dtype=bool),
+            np.asarray(sig["engine_speed_rad_s"], dtype=float),
+            np.asarray(sig["engine_torque_nm"], dtype=float),
+        )
+        r = run_dynamic(spec.vehicle, spec.cycle, sched, config=cfg, soc_initial=spec.soc_initial)
+        signals = dict(r.steps)
+        for name, values in sig.items():  # the replayed controller's labels (state, mode, ...)
+            if name not in signals and name not in ("distance_m", "fuel_cumulative_g"):
+                signals[name] = np.asarray(values).copy()
+        note = "engine schedule replayed from the quasi-static rule-based run"
     signals["time_s"] = spec.cycle.time_s[1:].copy()
-    for name, values in sig.items():  # the replayed controller's labels (state, mode, ...)
-        if name not in signals and name not in ("distance_m", "fuel_cumulative_g"):
-            signals[name] = np.asarray(values).copy()
-    notes = [
-        f"torque_ripple_reduction={r.torque_ripple_reduction:.6f}",
-        "engine schedule replayed from the quasi-static rule-based run",
-    ]
+    notes = [f"torque_ripple_reduction={r.torque_ripple_reduction:.6f}", note]
     traj = sim.make_trajectory(spec, signals, "dynamic", notes)
     traj.torque_ripple_reduction = r.torque_ripple_reduction
     traj.dynamic_result = r

@@ -180,7 +180,7 @@ def test_substepped_inverter_path_agrees_with_exact_discretisation_when_unsatura
     we_a = 4.0 * 200.0
     _, g0, g1, _, powers = lm.discrete(we_a, 0.0, dyn.MODE_LOCKED)
     exact = lm.propagate(x, u[:, :-1] @ g0 + (u[:, 1:] - u[:, :-1]) @ g1, powers)
-    sub = dyn._saturated_interval(lm, x, u[0], u[1], 0.0, dyn.MODE_LOCKED, we_a, 0.0, 330.0, cfg)
+    sub = dyn._saturated_interval(lm, x, u, 0.0, dyn.MODE_LOCKED, we_a, 0.0, 330.0, cfg)
     # The sub-stepped loop (ZOH at ~20 us) misses part of the first 0.25 ms overshoot of
     # the continuous loop and its slow tail; after 2 ms both agree closely.
     for col, scale in ((dyn.IA + 1, 170.0), (dyn.IB + 1, 85.0), (dyn.W_E, 200.0)):
@@ -200,9 +200,10 @@ def test_stepper_drives_step_by_step_like_the_whole_cycle_run(driving_run):
         )
         for k in range(cyc.n_steps)
     ]  # fmt: skip
+    # Both follow the trace in straight lines between its samples: the same computation.
     fuel = sum(r["fuel_g"] for r in rows)
-    assert fuel == pytest.approx(whole.steps["fuel_g"].sum(), rel=0.01)
-    assert st.soc == pytest.approx(whole.steps["soc"][-1], abs=5e-4)
+    assert fuel == pytest.approx(whole.steps["fuel_g"].sum(), rel=1e-9)
+    assert st.soc == pytest.approx(whole.steps["soc"][-1], abs=1e-9)
     assert max(abs(r["speed_error_mps"]) for r in rows) < 0.05
     with pytest.raises(ConfigError, match="dt_s"):
         st.step(5.0, 5.0, 0.015, False, 0.0, 0.0)
