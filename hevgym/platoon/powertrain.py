@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from hevgym.errors import ConfigError
-from hevgym.params import VehicleParams
+from hevgym.params import GRAVITY_MPS2, VehicleParams
 from hevgym.physics import battery as battery_model
 from hevgym.physics import engine as engine_model
 from hevgym.physics import road as road_model
@@ -51,6 +51,61 @@ class Realised(NamedTuple):
     shortfall: np.ndarray  # bool: the powertrain could not deliver the commanded force
 
 
+class LoadCoefficients(NamedTuple):
+    """Per-vehicle constants of the road load at 1 m/s (Eq. 5.16), shape (n,) each.
+
+    ``road_load`` at ``v = 1 m/s`` of vehicle i is ``rolling_n[i] cos(theta)`` (rolling),
+    ``half_rho_cd[i] (1 - D_R) area_m2[i]`` (aerodynamic) and ``weight_n[i] sin(theta)``
+    (grade), with ``theta = arctan(grade)``; the products are formed in the order
+    :func:`hevgym.physics.road.road_load` forms them, so the values agree bit for bit.
+    """
+
+    rolling_n: np.ndarray  # C_rr m g [N]
+    half_rho_cd: np.ndarray  # rho C_d / 2 [kg/m^3]
+    area_m2: np.ndarray  # A_f [m^2]
+    weight_n: np.ndarray  # m g [N]
+    equivalent_mass_kg: np.ndarray  # m_eq [kg]
+    twice_equivalent_mass_kg: np.ndarray  # 2 m_eq [kg]
+
+
+def load_coefficients(vehicles: tuple[VehicleParams, ...]) -> LoadCoefficients:
+    """The :class:`LoadCoefficients` of vehicles in platoon order."""
+    rows = []
+    for v in vehicles:
+        b, m = v.body, v.mass_kg
+        rows.append((b.rolling_resistance_coefficient * m * GRAVITY_MPS2,
+                     0.5 * b.air_density_kg_m3 * b.drag_coefficient, b.frontal_area_m2,
+                     m * GRAVITY_MPS2, v.equivalent_mass_kg,
+                     2.0 * v.equivalent_mass_kg))  # fmt: skip
+    return LoadCoefficients(*(np.array(col, dtype=float) for col in zip(*rows, strict=True)))
+
+
+def speed_for_force_batch(
+    coef: LoadCoefficients,
+    force_n: np.ndarray,
+    speed_mps: np.ndarray,
+    dt_s: float,
+    grade: np.ndarray,
+    drag_reduction: np.ndarray,
+) -> np.ndarray:
+    """:func:`speed_for_force` of every vehicle at once (vehicles on the last axis) [m/s].
+
+    ``coef`` from :func:`load_coefficients` (fields (n,)); the other arrays broadcast
+    against (..., n). One set of numpy calls for the whole platoon instead of one per
+    vehicle; same arithmetic as :func:`speed_for_force`.
+    """
+    theta = np.arctan(grade)
+    # road_load at 1 m/s: aero = c * 1 * |1| = c exactly.
+    c = coef.half_rho_cd * (1.0 - drag_reduction) * coef.area_m2
+    f_const = coef.rolling_n * np.cos(theta) + coef.weight_n * np.sin(theta)
+    qa = 0.25 * c
+    qb = coef.equivalent_mass_kg / dt_s
+    qc = f_const - force_n - coef.twice_equivalent_mass_kg * speed_mps / dt_s
+    disc = np.maximum(qb**2 - 4.0 * qa * qc, 0.0)
+    s = 2.0 * (-qc) / (qb + np.sqrt(disc))
+    return np.maximum(s - speed_mps, 0.0)
+
+
 def speed_for_force(
     vehicle: VehicleParams,
     force_n: ArrayLike,
@@ -67,21 +122,10 @@ def speed_for_force(
     quadratic in speed, so this is a quadratic in ``v0 + v1`` (stable root). A vehicle does
     not roll backwards: where the force cannot move it the result is 0 (brakes hold).
     """
-    f = np.asarray(force_n, dtype=float)
-    v0 = np.asarray(speed_mps, dtype=float)
-    body = vehicle.body
-    m_eq = vehicle.equivalent_mass_kg
-    # Coefficients of the road load: evaluated by road_load itself at 1 m/s (aero = c v^2,
-    # rolling and grade independent of speed while moving).
-    unit = road_model.road_load(body, vehicle.mass_kg, 1.0, grade, drag_reduction)
-    c = unit.aero_n
-    f_const = unit.rolling_n + unit.grade_n
-    qa = 0.25 * c
-    qb = m_eq / dt_s
-    qc = f_const - f - 2.0 * m_eq * v0 / dt_s
-    disc = np.maximum(qb**2 - 4.0 * qa * qc, 0.0)
-    s = 2.0 * (-qc) / (qb + np.sqrt(disc))
-    return np.maximum(s - v0, 0.0)
+    coef = LoadCoefficients(*(x[0] for x in load_coefficients((vehicle,))))
+    f, v0, g, dr = (np.asarray(x, dtype=float) for x in (force_n, speed_mps, grade,
+                                                          drag_reduction))  # fmt: skip
+    return speed_for_force_batch(coef, f, v0, dt_s, g, dr)
 
 
 def soc_penalty(soc: ArrayLike, soc_des: ArrayLike, half_window: float) -> np.ndarray:
@@ -92,6 +136,12 @@ def soc_penalty(soc: ArrayLike, soc_des: ArrayLike, half_window: float) -> np.nd
     """
     x = (np.asarray(soc, dtype=float) - np.asarray(soc_des, dtype=float)) / half_window
     return 1.0 - x**3
+
+
+def _full(x, shape: tuple[int, ...]) -> np.ndarray:
+    """``x`` as a float array of ``shape`` (a read-only broadcast view if it has another)."""
+    a = np.asarray(x, dtype=float)
+    return a if a.shape == shape else np.broadcast_to(a, shape)
 
 
 def _ecms_choose():
@@ -141,6 +191,8 @@ class EECVTFleet:
         self.soc_half_window = float(soc_half_window)
         self.actions = np.linspace(-1.0, 1.0, int(n_candidates))
         self.groups = [(EECVT(v), idx) for v, idx in _groups(self.vehicles)]
+        coef = load_coefficients(self.vehicles)
+        self._group_load = [LoadCoefficients(*(x[idx] for x in coef)) for _, idx in self.groups]
         self.soc_des = np.array([v.soc_initial for v in self.vehicles])
 
     def initial_soc(self) -> np.ndarray:
@@ -185,14 +237,14 @@ class EECVTFleet:
             np.array(np.broadcast_to(x, shape), dtype=float)
             for x in (force_n, speed_mps, soc, grade, drag_reduction)
         )
-        for pt, idx in self.groups:
+        for (pt, idx), load in zip(self.groups, self._group_load, strict=True):
             # C-contiguous copies: fancy indexing on the last axis returns Fortran-ordered
             # arrays, and EECVT.step (as of this commit) mis-resolves some such batches.
             v0, g, dr, f_cmd, soc_g = (
                 np.ascontiguousarray(x[..., idx])
                 for x in (speed_mps, grade, drag_reduction, force_n, soc)
             )
-            v1 = speed_for_force(pt.vehicle, f_cmd, v0, dt_s, g, dr)
+            v1 = speed_for_force_batch(load, f_cmd, v0, dt_s, g, dr)
             demand: Demand = pt.demand(v0, v1, dt_s, g, dr)
             soc_des = self.soc_des[idx]
             half = self.soc_half_window
@@ -250,34 +302,33 @@ class PowerLimitFleet:
         self.regen_power_max_w = np.array(p_regen)
         self.engine_efficiency = np.array(eta_e)
         self.final_drive_efficiency = np.array([v.body.final_drive_efficiency for v in vehicles])
+        self._traction_efficiency = self.final_drive_efficiency * self.engine_efficiency
         self.soc_des = np.array([v.soc_initial for v in self.vehicles])
+        self.load = load_coefficients(self.vehicles)
 
     def initial_soc(self) -> np.ndarray:
         """Each vehicle's initial SOC (not tracked by this model)."""
         return self.soc_des.copy()
 
     def realise(self, force_n, speed_mps, soc, grade, drag_reduction, dt_s) -> Realised:
-        """One step with the force clipped to the power limits."""
+        """One step with the force clipped to the power limits (all vehicles in one pass)."""
         shape = np.broadcast_shapes(np.shape(force_n), np.shape(speed_mps), np.shape(soc))
         force_n, speed_mps, grade, drag_reduction = (
-            np.broadcast_to(np.asarray(x, dtype=float), shape)
-            for x in (force_n, speed_mps, grade, drag_reduction)
+            _full(x, shape) for x in (force_n, speed_mps, grade, drag_reduction)
         )
         v_eff = np.maximum(speed_mps, 1e-3)
         f_max = np.minimum(self.force_peak_n, self.power_max_w / v_eff)
         f = np.minimum(force_n, f_max)
-        v1 = np.empty(shape)
-        for k, veh in enumerate(self.vehicles):
-            v1[..., k] = speed_for_force(veh, f[..., k], speed_mps[..., k], dt_s,
-                                         grade[..., k], drag_reduction[..., k])  # fmt: skip
+        v1 = speed_for_force_batch(self.load, f, speed_mps, dt_s, grade, drag_reduction)
         p_w = f * 0.5 * (speed_mps + v1)
-        traction = np.maximum(p_w, 0.0) / (self.final_drive_efficiency * self.engine_efficiency)
+        p_drive = np.maximum(p_w, 0.0)
+        traction = p_drive / self._traction_efficiency
         regen = np.minimum(np.maximum(-p_w, 0.0), self.regen_power_max_w)
         regen = regen * self.final_drive_efficiency * self.regen_efficiency
-        zeros = np.zeros(shape)
-        return Realised(v1, np.broadcast_to(soc, shape).copy(), traction * dt_s, -regen * dt_s,
-                        np.maximum(p_w, 0.0) / self.final_drive_efficiency * dt_s, f,
-                        force_n > f_max + 1e-9 + zeros)  # fmt: skip
+        soc_end = np.array(np.broadcast_to(soc, shape), dtype=float)
+        return Realised(v1, soc_end, traction * dt_s, -regen * dt_s,
+                        p_drive / self.final_drive_efficiency * dt_s, f,
+                        force_n > f_max + 1e-9)  # fmt: skip
 
 
 FleetFactory = Callable[[tuple[VehicleParams, ...]], "EECVTFleet | PowerLimitFleet"]

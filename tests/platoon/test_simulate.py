@@ -6,7 +6,14 @@ import pytest
 from baselines import LQRPlatoon
 from baselines.lqr import initial_x_ct
 from hevgym.params import preset
-from hevgym.platoon.powertrain import EECVTFleet, PowerLimitFleet, soc_penalty, speed_for_force
+from hevgym.platoon.powertrain import (
+    EECVTFleet,
+    PowerLimitFleet,
+    load_coefficients,
+    soc_penalty,
+    speed_for_force,
+    speed_for_force_batch,
+)
 from hevgym.platoon.road import GradeProfile, random_profile
 from hevgym.platoon.schedule import DriveSchedule, constant_speed_x_dc
 from hevgym.platoon.simulate import simulate
@@ -31,6 +38,21 @@ def test_speed_for_force_is_the_inverse_of_demand():
     assert d.wheel_force_n == pytest.approx(f, rel=1e-9, abs=1e-6)
     # A force that cannot move the vehicle up the hill leaves it at rest.
     assert speed_for_force(veh, 100.0, 0.0, 0.5, grade=0.05) == 0.0
+
+
+def test_speed_for_force_of_a_whole_platoon_is_the_per_vehicle_one():
+    vehicles = tuple(preset(n) for n in ("heavy-ch5", "medium-ch5", "light-ch5"))
+    rng = np.random.default_rng(4)
+    f = rng.uniform(-8000.0, 8000.0, (5, 3))
+    v0 = rng.uniform(0.0, 30.0, (5, 3))
+    g = rng.uniform(-0.06, 0.06, (5, 3))
+    dr = rng.uniform(0.0, 0.5, (5, 3))
+    f[0], v0[0] = -8000.0, 0.5  # hard braking from a crawl: the brakes hold at 0 m/s
+    batch = speed_for_force_batch(load_coefficients(vehicles), f, v0, 0.5, g, dr)
+    for i, veh in enumerate(vehicles):
+        alone = speed_for_force(veh, f[:, i], v0[:, i], 0.5, g[:, i], dr[:, i])
+        assert np.array_equal(batch[:, i], alone)  # same arithmetic, bit for bit
+    assert np.any(batch == 0.0) and np.any(batch > 0.0)  # both branches exercised
 
 
 def test_soc_penalty_eq513():
