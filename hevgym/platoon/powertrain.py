@@ -7,11 +7,13 @@ it would produce (:func:`speed_for_force`), then the powertrain is asked for tha
 change over the step:
 
 * :class:`EECVTFleet` (the high-fidelity model of Section 5.2): ``EECVT.demand`` ->
-  adaptive ECMS (Eq. 5.12-5.13) via ``baselines.ecms.ecms_choose`` batched over candidates
-  -> ``EECVT.step``. Every component limit is a hard constraint inside the step (a
-  traction shortfall lowers the achieved speed); braking beyond machine B's regeneration
-  goes to the friction brakes, which close the gap ``T_brk = T_B - T_A - T_d,com`` of
-  Eq. 5.34. The SOC is a soft constraint through the penalty p(SOC) of Eq. 5.13.
+  adaptive ECMS (Eq. 5.12-5.13; :func:`ecms_step` makes the decision of
+  ``baselines.ecms.ecms_choose``): one ``EECVT.step`` call over every candidate of every
+  vehicle sharing a powertrain, which is also the step taken. Every component limit is a
+  hard constraint inside the step (a traction shortfall lowers the achieved speed); braking
+  beyond machine B's regeneration goes to the friction brakes, which close the gap
+  ``T_brk = T_B - T_A - T_d,com`` of Eq. 5.34. The SOC is a soft constraint through the
+  penalty p(SOC) of Eq. 5.13.
 * :class:`PowerLimitFleet` (the simplified model of Fig. 5.4): the powertrain is replaced
   by vehicle power and force limits and an energy model with constant efficiencies.
 
@@ -144,11 +146,52 @@ def _full(x, shape: tuple[int, ...]) -> np.ndarray:
     return a if a.shape == shape else np.broadcast_to(a, shape)
 
 
-def _ecms_choose():
-    """``baselines.ecms.ecms_choose`` (the shared ECMS step)."""
-    from baselines.ecms import ecms_choose
+class _Chosen(NamedTuple):
+    """The fields of the ECMS's chosen candidates that a fleet step reports (batch shape)."""
 
-    return ecms_choose
+    speed_mps: np.ndarray
+    soc: np.ndarray
+    energy_fuel_j: np.ndarray
+    energy_battery_j: np.ndarray
+    engine_power_w: np.ndarray
+    speed_error_mps: np.ndarray
+
+
+def ecms_step(
+    pt: EECVT,
+    demand: Demand,
+    soc: np.ndarray,
+    weight: np.ndarray,
+    actions: np.ndarray,
+    dt_s: float,
+) -> tuple[np.ndarray, _Chosen]:
+    """One ECMS decision and the step it makes, from a single batched ``EECVT.step``.
+
+    The decision of ``baselines.ecms.ecms_choose`` (same cost: fuel + ``weight`` E_b /
+    Q_LHV + the infeasibility penalty, Eq. 4.4-4.5 / 5.12; ``weight = s p(SOC)``, batch
+    shape) over ``actions`` (candidates on a new last axis). ``EECVT.step`` is elementwise,
+    so the chosen candidates' fields are read from the candidates' step instead of stepping
+    again; only the fields a fleet step reports are gathered (a test checks that the result
+    equals ``ecms_choose`` followed by a step with its choice).
+
+    Returns
+    -------
+    best_action, chosen
+        The chosen actions and their step fields (batch shape).
+    """
+    from baselines._common import battery_fuel_equivalent_g, expand_demand, infeasibility_g
+
+    on, w, t = pt.engine_command(actions)
+    r = pt.step(expand_demand(demand), soc[..., None], on, w, t, dt_s)
+    cost = (
+        r.fuel_g
+        + battery_fuel_equivalent_g(pt, r.energy_battery_j, weight[..., None])
+        + infeasibility_g(r)
+    )
+    j = np.argmin(cost, axis=-1)[..., None]
+    chosen = _Chosen(*(np.take_along_axis(np.asarray(getattr(r, name)), j, axis=-1)[..., 0]
+                       for name in _Chosen._fields))  # fmt: skip
+    return actions[j[..., 0]], chosen
 
 
 def _groups(vehicles: tuple[VehicleParams, ...]) -> list[tuple[VehicleParams, np.ndarray]]:
@@ -232,7 +275,6 @@ class EECVTFleet:
         shape = np.broadcast_shapes(np.shape(force_n), np.shape(speed_mps), np.shape(soc))
         out = {k: np.empty(shape) for k in ("v", "soc", "fuel", "batt", "eng", "force")}
         short = np.zeros(shape, dtype=bool)
-        choose = _ecms_choose()
         force_n, speed_mps, soc, grade, drag_reduction = (
             np.array(np.broadcast_to(x, shape), dtype=float)
             for x in (force_n, speed_mps, soc, grade, drag_reduction)
@@ -246,22 +288,18 @@ class EECVTFleet:
             )
             v1 = speed_for_force_batch(load, f_cmd, v0, dt_s, g, dr)
             demand: Demand = pt.demand(v0, v1, dt_s, g, dr)
-            soc_des = self.soc_des[idx]
-            half = self.soc_half_window
-
-            def penalty(s: np.ndarray, soc_des=soc_des, half=half) -> np.ndarray:
-                return soc_penalty(s, soc_des, half)
-
+            weight = self.equivalence * soc_penalty(soc_g, self.soc_des[idx], self.soc_half_window)
             actions = self._candidates(pt, demand, soc_g)
-            best, _ = choose(pt, demand, soc_g, self.equivalence, penalty, actions, dt_s=dt_s)
-            on, w_e, t_e = pt.engine_command(best)
-            r = pt.step(demand, soc_g, on, w_e, t_e, dt_s)
+            _, r = ecms_step(pt, demand, soc_g, weight, actions, dt_s)
             out["v"][..., idx] = r.speed_mps
             out["soc"][..., idx] = r.soc
             out["fuel"][..., idx] = r.energy_fuel_j
             out["batt"][..., idx] = r.energy_battery_j
             out["eng"][..., idx] = r.engine_power_w * dt_s
-            achieved = pt.demand(v0, r.speed_mps, dt_s, g, dr).wheel_force_n
+            if np.array_equal(r.speed_mps, demand.speed_end_mps):
+                achieved = demand.wheel_force_n  # the commanded speed was reached everywhere
+            else:
+                achieved = pt.demand(v0, r.speed_mps, dt_s, g, dr).wheel_force_n
             out["force"][..., idx] = achieved
             short[..., idx] = r.speed_error_mps > 1e-9
         return Realised(out["v"], out["soc"], out["fuel"], out["batt"], out["eng"],

@@ -4,11 +4,13 @@ import numpy as np
 import pytest
 
 from baselines import LQRPlatoon
+from baselines.ecms import ecms_choose
 from baselines.lqr import initial_x_ct
 from hevgym.params import preset
 from hevgym.platoon.powertrain import (
     EECVTFleet,
     PowerLimitFleet,
+    ecms_step,
     load_coefficients,
     soc_penalty,
     speed_for_force,
@@ -53,6 +55,27 @@ def test_speed_for_force_of_a_whole_platoon_is_the_per_vehicle_one():
         alone = speed_for_force(veh, f[:, i], v0[:, i], 0.5, g[:, i], dr[:, i])
         assert np.array_equal(batch[:, i], alone)  # same arithmetic, bit for bit
     assert np.any(batch == 0.0) and np.any(batch > 0.0)  # both branches exercised
+
+
+def test_ecms_step_is_ecms_choose_then_its_step():
+    pt = EECVT(preset("van-ch5"))
+    rng = np.random.default_rng(5)
+    v0 = rng.uniform(0.0, 25.0, (4, 3))
+    v1 = np.maximum(v0 + rng.uniform(-1.5, 1.5, (4, 3)), 0.0)
+    d = pt.demand(v0, v1, 0.5, rng.uniform(-0.05, 0.05, (4, 3)), 0.2)
+    soc = rng.uniform(0.45, 0.75, (4, 3))
+    acts = np.linspace(-1.0, 1.0, 11)
+
+    def penalty(s):
+        return soc_penalty(s, 0.6, 0.1)
+
+    best_ref, _ = ecms_choose(pt, d, soc, 2.5, penalty, acts, dt_s=0.5)
+    ref = pt.step(d, soc, *pt.engine_command(best_ref), 0.5)
+    best, chosen = ecms_step(pt, d, soc, 2.5 * penalty(soc), acts, 0.5)
+    assert np.array_equal(best, best_ref)
+    for name in chosen._fields:
+        assert np.array_equal(getattr(chosen, name), getattr(ref, name)), name
+    assert len(np.unique(best)) > 1  # not one answer everywhere
 
 
 def test_soc_penalty_eq513():
