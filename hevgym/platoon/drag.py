@@ -54,6 +54,9 @@ the van of Table 5.2 (which would give D_R = 1, no drag at all). The equivalent 
 therefore floored at ``min_gap_m`` (2 m by default, where ``eps`` is 0.53-0.82 for the
 vehicles of Tables 5.2 and 5.5) and ``eps`` is clipped to [0, 1]; gaps of zero or less (a
 collision) are treated as the floor.
+
+:class:`PlatoonDrag` is the same function for one platoon with its per-vehicle constants
+(``1.05 C_d^0.2``, ``A^0.5``) computed once, for stepping an episode.
 """
 
 from __future__ import annotations
@@ -86,15 +89,16 @@ def gap_coefficients(
         Base-pressure recovery of the vehicle ahead, front-pressure coefficient of the
         vehicle behind, and the wake velocity deficit (clipped to [0, 1]).
     """
-    x = np.asarray(equivalent_gap_m, dtype=float)
+    cd = np.asarray(cd, dtype=float)
+    area = np.asarray(area_m2, dtype=float)
+    return _gap_coefficients(1.05 * cd**0.2, np.sqrt(area), np.asarray(equivalent_gap_m, float))
+
+
+def _gap_coefficients(eps_scale, sqrt_area, x):
+    """:func:`gap_coefficients` with ``1.05 C_d^0.2`` and ``A^0.5`` of the vehicle ahead given."""
     c_pb = 1.0 - (1.0 - (6.3 / (x + 6.3)) ** 3) ** 2
     c_pf = 97.124 * x**-2.745
-    eps = (
-        1.05
-        * np.asarray(cd, dtype=float) ** 0.2
-        * (1.0 - c_pb) ** 0.2
-        * (x / np.sqrt(np.asarray(area_m2, dtype=float))) ** (-2.0 / 3.0)
-    )
+    eps = eps_scale * (1.0 - c_pb) ** 0.2 * (x / sqrt_area) ** (-2.0 / 3.0)
     return c_pb, c_pf, np.clip(eps, 0.0, 1.0)
 
 
@@ -144,31 +148,80 @@ def drag_reduction(
     >>> np.round(dr, 3)
     array([0.112, 0.495])
     """
-    if not np.isfinite(v0_mps) or v0_mps <= 0.0:
-        raise ConfigError(f"v0_mps={v0_mps!r} is outside the valid range (0, inf)")
-    if not min_gap_m > 0.0:
-        raise ConfigError(f"min_gap_m={min_gap_m!r} is outside the valid range (0, inf)")
+    _check(v0_mps, min_gap_m)
     cd_a, area_a, gap_a, v_a = np.broadcast_arrays(
         *(np.asarray(x, dtype=float) for x in (cd, area_m2, gap_m, speed_mps))
     )
     if cd_a.ndim == 0:
         raise ConfigError("drag_reduction needs per-vehicle arrays with a last axis of length n")
     n = cd_a.shape[-1]
-    out = np.zeros(cd_a.shape)
     if n < 2:
-        return out
+        return np.zeros(cd_a.shape)
+    ahead = (1.05 * cd_a[..., :-1] ** 0.2, np.sqrt(area_a[..., :-1]))
+    return _reduction(ahead, gap_a, v_a, float(v0_mps), float(min_gap_m))
+
+
+def _check(v0_mps: float, min_gap_m: float) -> None:
+    if not np.isfinite(v0_mps) or v0_mps <= 0.0:
+        raise ConfigError(f"v0_mps={v0_mps!r} is outside the valid range (0, inf)")
+    if not min_gap_m > 0.0:
+        raise ConfigError(f"min_gap_m={min_gap_m!r} is outside the valid range (0, inf)")
+
+
+def _reduction(ahead, gap_a, v_a, v0_mps: float, min_gap_m: float) -> np.ndarray:
+    """D_R of every vehicle (the arithmetic of :func:`drag_reduction`, no checks).
+
+    ``ahead`` holds ``1.05 C_d^0.2`` and ``A^0.5`` of the vehicle ahead of each of the n-1
+    gaps; ``gap_a`` and ``v_a`` have the vehicles on the last axis (n >= 2).
+    """
     # Equivalent gaps of the n-1 gaps (gap k sits between vehicle k-1 and k, 0-based k>=1).
     h_t = np.maximum(gap_a[..., 1:], 0.0) / np.maximum(v_a[..., 1:], SPEED_FLOOR_MPS)
     x = np.maximum(v0_mps * h_t, min_gap_m)
-    c_pb, c_pf, eps = gap_coefficients(cd_a[..., :-1], area_a[..., :-1], x)
+    c_pb, c_pf, eps = _gap_coefficients(*ahead, x)
     wake = (1.0 - eps) ** 2  # dynamic-pressure factor of the wake behind each gap's leader
     # P_i: drag of vehicle i (i >= 1) relative to free stream, without its own base term.
     p = np.cumprod(wake * (1.0 + c_pf), axis=-1)
+    out = np.empty((*x.shape[:-1], x.shape[-1] + 1))
     out[..., 0] = c_pb[..., 0]
     out[..., 1:] = 1.0 - p
-    if n > 2:
+    if out.shape[-1] > 2:
         # Middle vehicles recover base pressure from the vehicle behind, at their wake's
         # dynamic pressure W_i (Eq. 5.18, D_R,2).
         w_cum = np.cumprod(wake, axis=-1)
         out[..., 1:-1] += w_cum[..., :-1] * c_pb[..., 1:]
     return out
+
+
+class PlatoonDrag:
+    """:func:`drag_reduction` of one platoon, its per-vehicle constants computed once.
+
+    For stepping an episode: the same arithmetic (bit for bit) without the per-call checks
+    and broadcasting.
+
+    Parameters
+    ----------
+    cd, area_m2
+        Drag coefficients [-] and frontal areas [m^2] per vehicle, (n,), leader first.
+    v0_mps, min_gap_m
+        As for :func:`drag_reduction`.
+    """
+
+    def __init__(
+        self, cd: ArrayLike, area_m2: ArrayLike, v0_mps: float, *, min_gap_m: float = MIN_GAP_M
+    ) -> None:
+        cd_a, area_a = (np.asarray(x, dtype=float) for x in (cd, area_m2))
+        if cd_a.ndim != 1 or cd_a.shape != area_a.shape or cd_a.size < 1:
+            raise ConfigError(
+                f"PlatoonDrag needs 1-D cd and area_m2 of one length, got {cd_a.shape} and "
+                f"{area_a.shape}"
+            )
+        _check(v0_mps, min_gap_m)
+        self.n = cd_a.size
+        self.v0_mps, self.min_gap_m = float(v0_mps), float(min_gap_m)
+        self._ahead = (1.05 * cd_a[:-1] ** 0.2, np.sqrt(area_a[:-1]))
+
+    def __call__(self, gap_m: np.ndarray, speed_mps: np.ndarray) -> np.ndarray:
+        """D_R,i for float arrays of headways and speeds with the vehicles on the last axis."""
+        if self.n < 2:
+            return np.zeros(np.shape(gap_m))
+        return _reduction(self._ahead, gap_m, speed_mps, self.v0_mps, self.min_gap_m)

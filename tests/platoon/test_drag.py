@@ -7,6 +7,7 @@ import pytest
 
 from hevgym.errors import ConfigError
 from hevgym.platoon import drag_reduction
+from hevgym.platoon.drag import PlatoonDrag
 
 
 def eq517_by_hand(cd1, a1, d2, v2, v0):
@@ -82,3 +83,18 @@ def test_bad_input_raises():
         drag_reduction([0.3, 0.3], [2, 2], [0, 5], [10, 10], 0.0)
     with pytest.raises(ConfigError):
         drag_reduction(0.3, 2, 5, 10, 20.0)
+
+
+def test_platoon_drag_is_drag_reduction_bit_for_bit():
+    cd, a = np.array([0.36, 0.30, 0.42, 0.36]), np.array([6.97, 2.2, 8.5, 6.97])
+    rng = np.random.default_rng(2)
+    gaps = rng.uniform(-1.0, 40.0, (6, 4))
+    v = rng.uniform(0.0, 30.0, (6, 4))
+    model = PlatoonDrag(cd, a, 20.0)
+    np.testing.assert_array_equal(model(gaps, v), drag_reduction(cd, a, gaps, v, 20.0))
+    np.testing.assert_array_equal(model(gaps[0], v[0]), drag_reduction(cd, a, gaps[0], v[0], 20.0))
+    assert np.all(PlatoonDrag(cd[:1], a[:1], 20.0)(gaps[0, :1], v[0, :1]) == 0.0)
+    with pytest.raises(ConfigError, match="v0_mps"):
+        PlatoonDrag(cd, a, -1.0)
+    with pytest.raises(ConfigError, match="1-D"):
+        PlatoonDrag(cd, a[:2], 20.0)
