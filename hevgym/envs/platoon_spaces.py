@@ -59,6 +59,22 @@ OBS_ROWS: tuple[ObsRow, ...] = (
 OBS_INDEX = {r.name: i for i, r in enumerate(OBS_ROWS)}
 OBS_LOW = np.array([r.low for r in OBS_ROWS])
 OBS_HIGH = np.array([r.high for r in OBS_ROWS])
+#: Normalisation of every row: observation = SI value / scale (then clipped to the bounds).
+OBS_SCALE_BY_NAME = {
+    "speed": SPEED_SCALE_MPS,
+    "accel": ACCEL_SCALE_MPS2,
+    "headway": HEADWAY_SCALE_M,
+    "headway_error": HEADWAY_ERROR_SCALE_M,
+    "relative_speed": REL_SPEED_SCALE_MPS,
+    "predecessor_accel": ACCEL_SCALE_MPS2,
+    "soc": 1.0,
+    "grade": GRADE_SCALE,
+    "grade_ahead": GRADE_SCALE,
+    "reference_speed": SPEED_SCALE_MPS,
+    "reference_accel": ACCEL_SCALE_MPS2,
+    "position": 1.0,
+}
+OBS_SCALE = np.array([OBS_SCALE_BY_NAME[r.name] for r in OBS_ROWS])
 
 #: Per-vehicle rows of the global state (``state()``), then the three global rows.
 STATE_VEHICLE_ROWS: tuple[ObsRow, ...] = (
@@ -117,18 +133,5 @@ def force_to_action(force_n, traction_max_n, brake_max_n) -> np.ndarray:
 
 def decode(obs: np.ndarray, name: str) -> np.ndarray:
     """SI value of column ``name`` of observations (..., n_obs) (inverse normalisation)."""
-    scale = {
-        "speed": SPEED_SCALE_MPS,
-        "accel": ACCEL_SCALE_MPS2,
-        "headway": HEADWAY_SCALE_M,
-        "headway_error": HEADWAY_ERROR_SCALE_M,
-        "relative_speed": REL_SPEED_SCALE_MPS,
-        "predecessor_accel": ACCEL_SCALE_MPS2,
-        "soc": 1.0,
-        "grade": GRADE_SCALE,
-        "grade_ahead": GRADE_SCALE,
-        "reference_speed": SPEED_SCALE_MPS,
-        "reference_accel": ACCEL_SCALE_MPS2,
-        "position": 1.0,
-    }[name]
+    scale = OBS_SCALE_BY_NAME[name]
     return np.asarray(obs, dtype=float)[..., OBS_INDEX[name]] * scale

@@ -19,7 +19,7 @@ from pettingzoo import ParallelEnv
 from hevgym.envs import platoon_spaces as S
 from hevgym.errors import ActionError, ConfigError, check_range
 from hevgym.params import GRAVITY_MPS2
-from hevgym.platoon.drag import drag_reduction as drag_reduction_fn
+from hevgym.platoon.drag import PlatoonDrag
 from hevgym.platoon.powertrain import PowerLimitFleet, make_fleet
 from hevgym.platoon.road import STUDY_ROAD_LENGTH_M, GradeProfile, random_profile, study_road
 from hevgym.platoon.schedule import DriveSchedule, constant_speed_x_dc
@@ -32,6 +32,13 @@ DEFAULT_MIN_GAP_M = 1.0  # collision threshold on a follower's headway [m]
 DEFAULT_COLLISION_PENALTY = 100.0  # reward units
 DEFAULT_TAIL_S = 10.0  # time after the schedule ends for the platoon to stop [s]
 RANDOM_SPEED_RANGE_MPS = (12.0, 25.0)  # cruise speeds of schedule="random"
+# Per-agent info entries that come from one array each (then reward_collision, collision,
+# time_s), in the order of the class docstring's Info section.
+_INFO_COLUMNS = (
+    "reward_energy", "reward_headway", "energy_j", "fuel_energy_j", "battery_energy_j",
+    "headway_m", "headway_error_m", "speed_mps", "accel_mps2", "soc", "force_command_n",
+    "force_n", "shortfall", "action_clipped", "grade", "drag_reduction",
+)  # fmt: skip
 
 
 class PlatoonParallelEnv(ParallelEnv):
@@ -259,12 +266,22 @@ class PlatoonParallelEnv(ParallelEnv):
         self.state_space = S.state_space(n)
         self._cd = self.platoon.per_vehicle("drag_coefficient")
         self._area = self.platoon.per_vehicle("frontal_area_m2")
+        self._drag = (
+            PlatoonDrag(self._cd, self._area, self.platoon.v0_mps)
+            if self.platoon.drag_reduction and n > 1
+            else None
+        )
         self._gap0 = self.platoon.gap0_m
         self._h = np.where(np.arange(n) > 0, self.headway_s, 0.0)
+        self._lengths_ahead = np.asarray(self.platoon.lengths_m)[:-1]
         self._position = np.arange(n) / max(n - 1, 1)
-        self._obs_buf = np.zeros((n, len(S.OBS_ROWS)))
-        self._obs_buf[:, S.OBS_INDEX["position"]] = self._position
+        # Observation rows in SI units (vehicles x rows), divided by S.OBS_SCALE in one call.
+        self._obs_si = np.zeros((n, len(S.OBS_ROWS)))
+        self._obs_si[:, S.OBS_INDEX["position"]] = self._position
+        self._obs_norm = np.empty_like(self._obs_si)
         self._low, self._high = S.OBS_LOW, S.OBS_HIGH
+        self._lookahead = np.array([[0.0], [self.lookahead_m]])  # grade now and ahead
+        self._agent_keys = frozenset(self.possible_agents)
         self.np_random = np.random.default_rng()
         self._needs_reset = True
 
@@ -317,7 +334,16 @@ class PlatoonParallelEnv(ParallelEnv):
         self._sent = np.zeros((self.delay_steps + 1, self.n))  # ring buffer of sent accels
         self.agents = list(self.possible_agents)
         self._needs_reset = False
+        # Per-episode tables: the road's grade points as arrays (GradeProfile.grade's
+        # interpolation without converting its tuples every step) and the reference as
+        # Python floats for the per-step scalar reads.
+        self._road_x = np.asarray(self.road.positions_m, dtype=float)
+        self._road_g = np.asarray(self.road.grades, dtype=float)
+        self._q_des_f, self._v_des_f, self._a_des_f = (
+            x.tolist() for x in (self._q_des, self._v_des, self._a_des)
+        )
         self._gaps = self.platoon.gaps_m(self._q_des[0], self.q)
+        self._err = self._errors(self._gaps, self.v)
         obs = self._observe()
         return obs, {a: {} for a in self.agents}
 
@@ -326,28 +352,31 @@ class PlatoonParallelEnv(ParallelEnv):
         return gaps - self._gap0 - self._h * speed
 
     def _observe(self) -> dict[str, np.ndarray]:
+        """Observations of the current state; also caches the grade under every vehicle."""
         k = self.k
-        gaps, v = self._gaps, self.v
-        v_des, a_des = float(self._v_des[k]), float(self._a_des[k])
+        v = self.v
+        v_des, a_des = self._v_des_f[k], self._a_des_f[k]
         received = self._sent[(k - self.delay_steps) % self._sent.shape[0]]
-        buf = self._obs_buf
-        buf[:, 0] = v / S.SPEED_SCALE_MPS
-        buf[:, 1] = self.a / S.ACCEL_SCALE_MPS2
-        buf[:, 2] = gaps / S.HEADWAY_SCALE_M
-        buf[:, 3] = self._errors(gaps, v) / S.HEADWAY_ERROR_SCALE_M
-        buf[0, 4] = v_des - v[0]
-        buf[1:, 4] = v[:-1] - v[1:]
-        buf[:, 4] /= S.REL_SPEED_SCALE_MPS
-        buf[0, 5] = a_des
-        buf[1:, 5] = received[:-1]
-        buf[:, 5] /= S.ACCEL_SCALE_MPS2
-        buf[:, 6] = self.soc
-        buf[:, 7] = self.road.grade(self.q) / S.GRADE_SCALE
-        buf[:, 8] = self.road.grade(self.q + self.lookahead_m) / S.GRADE_SCALE
-        buf[:, 9] = v_des / S.SPEED_SCALE_MPS
-        buf[:, 10] = a_des / S.ACCEL_SCALE_MPS2
-        obs = np.clip(buf, self._low, self._high).astype(np.float32)
-        return {a: obs[i] for i, a in enumerate(self.possible_agents) if a in self.agents}
+        # Grade under each vehicle and lookahead_m ahead of it (Fig. 5.5), one interpolation.
+        grades = np.interp(self.q + self._lookahead, self._road_x, self._road_g)  # (2, n)
+        self._grade = grades[0]
+        si = self._obs_si
+        si[:, 0] = v
+        si[:, 1] = self.a
+        si[:, 2] = self._gaps
+        si[:, 3] = self._err
+        si[0, 4] = v_des - v[0]
+        si[1:, 4] = v[:-1] - v[1:]
+        si[0, 5] = a_des
+        si[1:, 5] = received[:-1]
+        si[:, 6] = self.soc
+        si[:, 7:9] = grades.T
+        si[:, 9] = v_des
+        si[:, 10] = a_des
+        norm = np.divide(si, S.OBS_SCALE, out=self._obs_norm)
+        np.maximum(norm, self._low, out=norm)
+        obs = np.minimum(norm, self._high, out=norm).astype(np.float32)
+        return dict(zip(self.agents, obs, strict=True))
 
     def state(self) -> np.ndarray:
         """Global state (see the class docstring), float32, within ``state_space``."""
@@ -360,9 +389,9 @@ class PlatoonParallelEnv(ParallelEnv):
                 v / S.SPEED_SCALE_MPS,
                 self.a / S.ACCEL_SCALE_MPS2,
                 self._gaps / S.HEADWAY_SCALE_M,
-                self._errors(self._gaps, v) / S.HEADWAY_ERROR_SCALE_M,
+                self._err / S.HEADWAY_ERROR_SCALE_M,
                 self.soc,
-                self.road.grade(self.q) / S.GRADE_SCALE,
+                self._grade / S.GRADE_SCALE,
             ],
             axis=-1,
         ).ravel()
@@ -374,26 +403,32 @@ class PlatoonParallelEnv(ParallelEnv):
     def _actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         if not isinstance(actions, Mapping):
             raise ActionError(f"actions must be a dict keyed by agent, got {type(actions)}")
-        extra = set(actions) - set(self.agents)
-        missing = set(self.agents) - set(actions)
-        if extra or missing:
+        if actions.keys() != self._agent_keys:  # every live agent (they end together)
+            extra = set(actions) - set(self.agents)
+            missing = set(self.agents) - set(actions)
             raise ActionError(
                 f"actions must be keyed exactly by the live agents {self.agents}; "
                 f"unexpected {sorted(extra)}, missing {sorted(missing)}"
             )
-        u = np.empty(self.n)
-        for i, agent in enumerate(self.possible_agents):
+        values = []
+        for agent in self.possible_agents:
+            a = actions[agent]
+            if type(a) is np.ndarray and a.shape == (1,) and a.dtype.kind == "f":
+                values.append(a[0])  # the usual case: a policy's (1,) float array
+                continue
             try:
-                a = np.asarray(actions[agent], dtype=float).reshape(-1)
+                a = np.asarray(a, dtype=float).reshape(-1)
             except (TypeError, ValueError):
-                raise ActionError(
-                    f"action of {agent} = {actions[agent]!r} is not numeric"
-                ) from None
+                raise ActionError(f"action of {agent} = {a!r} is not numeric") from None
             if a.shape != (1,):
                 raise ActionError(f"action of {agent} has {a.size} entries; expected 1")
-            if not np.isfinite(a[0]):
-                raise ActionError(f"action of {agent} = {a[0]!r} is not finite; use [-1, 1]")
-            u[i] = a[0]
+            values.append(a[0])
+        u = np.array(values, dtype=float)
+        if not np.isfinite(u).all():
+            bad = int(np.flatnonzero(~np.isfinite(u))[0])
+            raise ActionError(
+                f"action of {self.possible_agents[bad]} = {u[bad]!r} is not finite; use [-1, 1]"
+            )
         clipped = np.clip(u, -1.0, 1.0)
         return clipped, clipped != u
 
@@ -402,61 +437,61 @@ class PlatoonParallelEnv(ParallelEnv):
             raise ResetNeeded("the episode is over (or never started): call reset()")
         u, was_clipped = self._actions(actions)
         force_cmd = S.action_to_force(u, self.traction_max_n, self.brake_max_n)
-        k, dt = self.k, self.dt_s
-        grade = self.road.grade(self.q)
-        if self.platoon.drag_reduction and self.n > 1:
-            dr = drag_reduction_fn(self._cd, self._area, self._gaps, self.v, self.platoon.v0_mps)
-        else:
-            dr = np.zeros(self.n)
-        r = self.fleet.realise(force_cmd, self.v, self.soc, grade, dr, dt)
+        k, dt, v0 = self.k, self.dt_s, self.v
+        grade = self._grade  # at self.q, from the last observation
+        dr = np.zeros(self.n) if self._drag is None else self._drag(self._gaps, v0)
+        r = self.fleet.realise(force_cmd, v0, self.soc, grade, dr, dt)
         v1 = r.speed_end_mps
-        self.q = self.q + 0.5 * (self.v + v1) * dt
-        self.a = (v1 - self.v) / dt
+        q = self.q = self.q + 0.5 * (v0 + v1) * dt
+        self.a = (v1 - v0) / dt
         self.v, self.soc = v1, r.soc_end
         self.k = k = k + 1
         self._sent[k % self._sent.shape[0]] = self.a
-        self._gaps = gaps = self.platoon.gaps_m(self._q_des[k], self.q)
-        err = self._errors(gaps, v1)
+        # Headways of Eq. 5.14 (Platoon.gaps_m's arithmetic, without its array checks).
+        gaps = np.empty(self.n)
+        gaps[0] = self._q_des_f[k] - q[0]
+        gaps[1:] = q[:-1] - self._lengths_ahead - q[1:]
+        self._gaps = gaps
+        err = self._err = self._errors(gaps, v1)
         energy = r.fuel_energy_j + r.battery_energy_j
         r_energy = -energy / self.energy_scale_j
         r_head = -self.alpha * err * err * dt / self.energy_scale_j
-        collided = bool(self.n > 1 and np.any(gaps[1:] < self.min_gap_m))
+        collided = self.n > 1 and bool((gaps[1:] < self.min_gap_m).any())
         r_coll = -self.collision_penalty if collided else 0.0  # float
         done = collided or k >= self.n_steps
         rew = r_energy + r_head + r_coll
         obs = self._observe()
         time_s = k * dt
         # One list conversion per quantity (cheaper than n x 19 scalar conversions).
-        columns = {
-            "reward_energy": r_energy.tolist(),
-            "reward_headway": r_head.tolist(),
-            "energy_j": energy.tolist(),
-            "fuel_energy_j": r.fuel_energy_j.tolist(),
-            "battery_energy_j": r.battery_energy_j.tolist(),
-            "headway_m": gaps.tolist(),
-            "headway_error_m": err.tolist(),
-            "speed_mps": v1.tolist(),
-            "accel_mps2": self.a.tolist(),
-            "soc": self.soc.tolist(),
-            "force_command_n": force_cmd.tolist(),
-            "force_n": r.wheel_force_n.tolist(),
-            "shortfall": np.asarray(r.shortfall, dtype=bool).tolist(),
-            "action_clipped": was_clipped.tolist(),
-            "grade": grade.tolist(),
-            "drag_reduction": dr.tolist(),
-        }
-        names = tuple(columns)
-        rows = zip(*columns.values(), strict=True)
+        columns = (
+            r_energy.tolist(),
+            r_head.tolist(),
+            energy.tolist(),
+            r.fuel_energy_j.tolist(),
+            r.battery_energy_j.tolist(),
+            gaps.tolist(),
+            err.tolist(),
+            v1.tolist(),
+            self.a.tolist(),
+            self.soc.tolist(),
+            force_cmd.tolist(),
+            r.wheel_force_n.tolist(),
+            np.asarray(r.shortfall, dtype=bool).tolist(),
+            was_clipped.tolist(),
+            grade.tolist(),
+            dr.tolist(),
+        )
         infos = {}
-        for agent, row in zip(self.possible_agents, rows, strict=True):
-            info = dict(zip(names, row, strict=True))
+        for agent, row in zip(self.possible_agents, zip(*columns, strict=True), strict=True):
+            info = dict(zip(_INFO_COLUMNS, row, strict=True))
             info["reward_collision"] = r_coll
             info["collision"] = collided
             info["time_s"] = time_s
             infos[agent] = info
-        rewards = dict(zip(self.possible_agents, rew.tolist(), strict=True))
-        terms = dict.fromkeys(self.possible_agents, done)
-        truncs = dict.fromkeys(self.possible_agents, False)
+        agents = self.possible_agents
+        rewards = dict(zip(agents, rew.tolist(), strict=True))
+        terms = dict.fromkeys(agents, done)
+        truncs = dict.fromkeys(agents, False)
         if done:
             self.agents = []
         return obs, rewards, terms, truncs, infos
