@@ -9,6 +9,7 @@ limits of Fig. 5.4). This module only wires them into the multi-agent API.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -400,8 +401,8 @@ class PlatoonParallelEnv(ParallelEnv):
         out = np.concatenate([per, glob])
         return np.clip(out, self.state_space.low, self.state_space.high).astype(np.float32)
 
-    def _actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-        if not isinstance(actions, Mapping):
+    def _actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, list[bool]]:
+        if type(actions) is not dict and not isinstance(actions, Mapping):
             raise ActionError(f"actions must be a dict keyed by agent, got {type(actions)}")
         if actions.keys() != self._agent_keys:  # every live agent (they end together)
             extra = set(actions) - set(self.agents)
@@ -410,27 +411,25 @@ class PlatoonParallelEnv(ParallelEnv):
                 f"actions must be keyed exactly by the live agents {self.agents}; "
                 f"unexpected {sorted(extra)}, missing {sorted(missing)}"
             )
-        values = []
+        values, clipped = [], []
         for agent in self.possible_agents:
             a = actions[agent]
             if type(a) is np.ndarray and a.shape == (1,) and a.dtype.kind == "f":
-                values.append(a[0])  # the usual case: a policy's (1,) float array
-                continue
-            try:
-                a = np.asarray(a, dtype=float).reshape(-1)
-            except (TypeError, ValueError):
-                raise ActionError(f"action of {agent} = {a!r} is not numeric") from None
-            if a.shape != (1,):
-                raise ActionError(f"action of {agent} has {a.size} entries; expected 1")
-            values.append(a[0])
-        u = np.array(values, dtype=float)
-        if not np.isfinite(u).all():
-            bad = int(np.flatnonzero(~np.isfinite(u))[0])
-            raise ActionError(
-                f"action of {self.possible_agents[bad]} = {u[bad]!r} is not finite; use [-1, 1]"
-            )
-        clipped = np.clip(u, -1.0, 1.0)
-        return clipped, clipped != u
+                x = float(a[0])  # the usual case: a policy's (1,) float array
+            else:
+                try:
+                    a = np.asarray(a, dtype=float).reshape(-1)
+                except (TypeError, ValueError):
+                    raise ActionError(f"action of {agent} = {a!r} is not numeric") from None
+                if a.shape != (1,):
+                    raise ActionError(f"action of {agent} has {a.size} entries; expected 1")
+                x = float(a[0])
+            if not math.isfinite(x):
+                raise ActionError(f"action of {agent} = {x!r} is not finite; use [-1, 1]")
+            c = min(max(x, -1.0), 1.0)  # clipping is exact: no rounding
+            values.append(c)
+            clipped.append(c != x)
+        return np.array(values), clipped
 
     def step(self, actions: Mapping[str, Any]):
         if self._needs_reset or not self.agents:
@@ -477,7 +476,7 @@ class PlatoonParallelEnv(ParallelEnv):
             force_cmd.tolist(),
             r.wheel_force_n.tolist(),
             np.asarray(r.shortfall, dtype=bool).tolist(),
-            was_clipped.tolist(),
+            was_clipped,
             grade.tolist(),
             dr.tolist(),
         )

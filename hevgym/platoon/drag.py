@@ -99,7 +99,8 @@ def _gap_coefficients(eps_scale, sqrt_area, x):
     c_pb = 1.0 - (1.0 - (6.3 / (x + 6.3)) ** 3) ** 2
     c_pf = 97.124 * x**-2.745
     eps = eps_scale * (1.0 - c_pb) ** 0.2 * (x / sqrt_area) ** (-2.0 / 3.0)
-    return c_pb, c_pf, np.clip(eps, 0.0, 1.0)
+    # minimum(maximum()) is np.clip's arithmetic without its wrapper's overhead.
+    return c_pb, c_pf, np.minimum(np.maximum(eps, 0.0), 1.0)
 
 
 def drag_reduction(
@@ -180,14 +181,14 @@ def _reduction(ahead, gap_a, v_a, v0_mps: float, min_gap_m: float) -> np.ndarray
     c_pb, c_pf, eps = _gap_coefficients(*ahead, x)
     wake = (1.0 - eps) ** 2  # dynamic-pressure factor of the wake behind each gap's leader
     # P_i: drag of vehicle i (i >= 1) relative to free stream, without its own base term.
-    p = np.cumprod(wake * (1.0 + c_pf), axis=-1)
+    p = (wake * (1.0 + c_pf)).cumprod(axis=-1)
     out = np.empty((*x.shape[:-1], x.shape[-1] + 1))
     out[..., 0] = c_pb[..., 0]
     out[..., 1:] = 1.0 - p
     if out.shape[-1] > 2:
         # Middle vehicles recover base pressure from the vehicle behind, at their wake's
         # dynamic pressure W_i (Eq. 5.18, D_R,2).
-        w_cum = np.cumprod(wake, axis=-1)
+        w_cum = wake.cumprod(axis=-1)
         out[..., 1:-1] += w_cum[..., :-1] * c_pb[..., 1:]
     return out
 

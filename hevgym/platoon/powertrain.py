@@ -140,6 +140,14 @@ def soc_penalty(soc: ArrayLike, soc_des: ArrayLike, half_window: float) -> np.nd
     return 1.0 - x**3
 
 
+def _batch_shape(force_n, speed_mps, soc) -> tuple[int, ...]:
+    """The broadcast shape of a step's per-vehicle inputs (quick when they already agree)."""
+    shape = np.shape(force_n)
+    if np.shape(speed_mps) == shape and np.shape(soc) == shape:
+        return shape
+    return np.broadcast_shapes(shape, np.shape(speed_mps), np.shape(soc))
+
+
 def _full(x, shape: tuple[int, ...]) -> np.ndarray:
     """``x`` as a float array of ``shape`` (a read-only broadcast view if it has another)."""
     a = np.asarray(x, dtype=float)
@@ -350,7 +358,7 @@ class PowerLimitFleet:
 
     def realise(self, force_n, speed_mps, soc, grade, drag_reduction, dt_s) -> Realised:
         """One step with the force clipped to the power limits (all vehicles in one pass)."""
-        shape = np.broadcast_shapes(np.shape(force_n), np.shape(speed_mps), np.shape(soc))
+        shape = _batch_shape(force_n, speed_mps, soc)
         force_n, speed_mps, grade, drag_reduction = (
             _full(x, shape) for x in (force_n, speed_mps, grade, drag_reduction)
         )
@@ -363,7 +371,7 @@ class PowerLimitFleet:
         traction = p_drive / self._traction_efficiency
         regen = np.minimum(np.maximum(-p_w, 0.0), self.regen_power_max_w)
         regen = regen * self.final_drive_efficiency * self.regen_efficiency
-        soc_end = np.array(np.broadcast_to(soc, shape), dtype=float)
+        soc_end = np.array(_full(soc, shape))
         return Realised(v1, soc_end, traction * dt_s, -regen * dt_s,
                         p_drive / self.final_drive_efficiency * dt_s, f,
                         force_n > f_max + 1e-9)  # fmt: skip
