@@ -196,10 +196,12 @@ def ecms_step(
         + battery_fuel_equivalent_g(pt, r.energy_battery_j, weight[..., None])
         + infeasibility_g(r)
     )
-    j = np.argmin(cost, axis=-1)[..., None]
-    chosen = _Chosen(*(np.take_along_axis(np.asarray(getattr(r, name)), j, axis=-1)[..., 0]
+    j = np.argmin(cost, axis=-1)
+    # Flat positions of the chosen candidates (the step's fields all have cost's shape).
+    flat = np.arange(j.size) * cost.shape[-1] + j.reshape(-1)
+    chosen = _Chosen(*(np.asarray(getattr(r, name)).reshape(-1)[flat].reshape(j.shape)
                        for name in _Chosen._fields))  # fmt: skip
-    return actions[j[..., 0]], chosen
+    return actions[j], chosen
 
 
 def _groups(vehicles: tuple[VehicleParams, ...]) -> list[tuple[VehicleParams, np.ndarray]]:
