@@ -280,6 +280,8 @@ class PlatoonParallelEnv(ParallelEnv):
         self._obs_si = np.zeros((n, len(S.OBS_ROWS)))
         self._obs_si[:, S.OBS_INDEX["position"]] = self._position
         self._obs_norm = np.empty_like(self._obs_si)
+        self._state_cols = [S.OBS_ROWS.index(r) for r in S.STATE_VEHICLE_ROWS]
+        self._state_glob = [S.OBS_ROWS.index(r) for r in S.STATE_GLOBAL_ROWS[:2]]
         self._low, self._high = S.OBS_LOW, S.OBS_HIGH
         self._lookahead = np.array([[0.0], [self.lookahead_m]])  # grade now and ahead
         self._agent_keys = frozenset(self.possible_agents)
@@ -383,23 +385,13 @@ class PlatoonParallelEnv(ParallelEnv):
         """Global state (see the class docstring), float32, within ``state_space``."""
         if self._needs_reset:
             raise ResetNeeded("call reset() before state()")
-        k = min(self.k, self.n_steps)
-        v = self.v
-        per = np.stack(
-            [
-                v / S.SPEED_SCALE_MPS,
-                self.a / S.ACCEL_SCALE_MPS2,
-                self._gaps / S.HEADWAY_SCALE_M,
-                self._err / S.HEADWAY_ERROR_SCALE_M,
-                self.soc,
-                self._grade / S.GRADE_SCALE,
-            ],
-            axis=-1,
-        ).ravel()
-        glob = [self._v_des[k] / S.SPEED_SCALE_MPS, self._a_des[k] / S.ACCEL_SCALE_MPS2,
-                k / self.n_steps]  # fmt: skip
-        out = np.concatenate([per, glob])
-        return np.clip(out, self.state_space.low, self.state_space.high).astype(np.float32)
+        # The per-vehicle rows and the reference rows are observation rows with the same
+        # normalisation and bounds (platoon_spaces.STATE_*_ROWS): read them from the last
+        # observation's normalised, clipped matrix.
+        norm = self._obs_norm
+        t = min(max(min(self.k, self.n_steps) / self.n_steps, 0.0), 1.0)
+        out = np.concatenate([norm[:, self._state_cols].ravel(), norm[0, self._state_glob], [t]])
+        return out.astype(np.float32)
 
     def _actions(self, actions: Mapping[str, Any]) -> tuple[np.ndarray, list[bool]]:
         if type(actions) is not dict and not isinstance(actions, Mapping):
