@@ -4,7 +4,8 @@ power-limit model, under random actions and under the ACC, plus the share of a s
 the physics itself (the fleet's ``realise``) takes.
 
 An agent-step is one vehicle's step: a ParallelEnv step of n vehicles counts n. CPU-time
-rates are reported beside wall-clock ones (the machine is shared).
+rates are reported beside wall-clock ones (the machine is shared). Under the ACC the rate
+includes the policy's own time (its per-vehicle road-load evaluation), not only the env's.
 """
 
 from __future__ import annotations
@@ -62,12 +63,12 @@ def _rate(model: str, policy: str, n_steps: int) -> dict:
 
 def simple_random() -> dict:
     """Power-limit model (Fig. 5.4), random actions."""
-    return _rate("simple", "random", 2000)
+    return _rate("simple", "random", 6000)
 
 
 def simple_acc() -> dict:
     """Power-limit model under the decentralised ACC."""
-    return _rate("simple", "acc", 2000)
+    return _rate("simple", "acc", 6000)
 
 
 def full_random() -> dict:
