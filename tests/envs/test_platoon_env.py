@@ -212,6 +212,39 @@ def test_config_errors():
         fast_env().state()
 
 
+def test_step_agrees_with_the_platoon_package_functions():
+    """The env's per-step shortcuts (cached road arrays, inlined headways, the drag model,
+    state() read from the observation matrix) give what the package's functions give."""
+    from hevgym.platoon.drag import drag_reduction
+
+    env = fast_env(comm_delay_s=0.5, initial_speed_mps=12.0)
+    rng = np.random.default_rng(8)
+    obs, _ = env.reset(seed=8)
+    while env.agents:
+        q, v, gaps = env.q.copy(), env.v.copy(), env._gaps.copy()
+        obs, _, _, _, info = env.step({a: rng.uniform(-0.5, 0.8, (1,)) for a in env.agents})
+        p = env.platoon
+        grade = env.road.grade(q)
+        dr = drag_reduction(p.per_vehicle("drag_coefficient"), p.per_vehicle("frontal_area_m2"),
+                            gaps, v, p.v0_mps)  # fmt: skip
+        rows = [info[a] for a in env.possible_agents]
+        np.testing.assert_array_equal([r["grade"] for r in rows], grade)
+        np.testing.assert_array_equal([r["drag_reduction"] for r in rows], dr)
+        gaps_now = p.gaps_m(env._q_des[env.k], env.q)
+        np.testing.assert_array_equal([r["headway_m"] for r in rows], gaps_now)
+        ahead = S.decode(np.stack([obs[a] for a in env.possible_agents]), "grade_ahead")
+        np.testing.assert_allclose(ahead, env.road.grade(env.q + env.lookahead_m), atol=1e-7)
+        err = gaps_now - p.gap0_m - np.where(np.arange(env.n) > 0, env.headway_s, 0.0) * env.v
+        per = np.stack([env.v / S.SPEED_SCALE_MPS, env.a / S.ACCEL_SCALE_MPS2,
+                        gaps_now / S.HEADWAY_SCALE_M, err / S.HEADWAY_ERROR_SCALE_M, env.soc,
+                        env.road.grade(env.q) / S.GRADE_SCALE], axis=-1).ravel()  # fmt: skip
+        glob = [env._v_des[env.k] / S.SPEED_SCALE_MPS, env._a_des[env.k] / S.ACCEL_SCALE_MPS2,
+                env.k / env.n_steps]  # fmt: skip
+        low, high = env.state_space.low, env.state_space.high
+        expected = np.clip(np.concatenate([per, glob]), low, high).astype(np.float32)
+        np.testing.assert_array_equal(env.state(), expected)
+
+
 def test_lqr_adapter_reads_what_the_lqr_expects():
     env = fast_env()
     lqr = LQRAdapter(env)
