@@ -31,6 +31,14 @@ A cycle run is sequential in SOC. :func:`run_ecms` offers two exact ways to run 
   starts from, i.e. the sequential run (the tests check the two agree). Because the SOC
   enters a step only through the battery's OCV and resistance, a few sweeps suffice; if the
   sweeps do not settle the run falls back to the sequential method.
+
+A relaxation sweep steps every candidate of every step again at a new SOC, yet the SOC only
+moves the battery's response unless a battery limit binds. So by default
+(``reuse_steps=True``) each candidate of the trace is stepped once at the initial SOC and
+reused (:class:`_Candidates`): only candidates that a limit makes SOC-dependent are stepped
+again, and of those only ones whose lower cost bound (from the step's power balance) does
+not already lose to a known candidate. The decisions, fuel and SOC are those of stepping
+every candidate (the tests check it).
 """
 
 from __future__ import annotations
@@ -51,15 +59,37 @@ from baselines._common import (
 )
 from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError, ConvergenceError
-from hevgym.powertrain.eecvt import EECVT, Demand, StepResult
+from hevgym.physics import battery as battery_model
+from hevgym.physics import engine as engine_model
+from hevgym.powertrain.eecvt import (
+    BATTERY_CHARGE_LIMIT,
+    BATTERY_DISCHARGE_LIMIT,
+    EECVT,
+    ENGINE_DERATED,
+    SHORTFALL,
+    SOC_WINDOW,
+    Demand,
+    StepResult,
+)
 
 Penalty = Callable[[np.ndarray], np.ndarray]
 
 # Sweeps of the waveform relaxation before falling back to the sequential run.
 MAX_RELAXATION_SWEEPS = 12
+# With the reference steps reused a sweep costs a fraction of a stepwise run, so more sweeps
+# are tried before falling back (runs that trail the trace settle in 20-30).
+MAX_RELAXATION_SWEEPS_REUSED = 40
 RELAXATION_SOC_TOL = 1e-12
 # Largest number of (step x factor x candidate) elements evaluated in one step call.
 _CHUNK_ELEMENTS = 250_000
+# A candidate whose reference step hit one of these limits depends on the SOC beyond the
+# battery's own response: it is stepped exactly at every SOC (see _Candidates).
+_SOC_LIMITED = (
+    SHORTFALL | ENGINE_DERATED | BATTERY_DISCHARGE_LIMIT | BATTERY_CHARGE_LIMIT | SOC_WINDOW
+)
+# A reference bus power this close to a battery limit [relative, W] is stepped exactly too.
+_WINDOW_MARGIN_REL = 1e-6
+_WINDOW_MARGIN_W = 1.0
 
 
 def _gather(result: StepResult, index: np.ndarray, shape: tuple[int, ...]) -> StepResult:
@@ -232,12 +262,16 @@ def _sequential(pt, tr: _Trace, s, penalty, acts, soc0) -> EcmsRun:
     return EcmsRun(s, act, soc, fuel, err, 0, speed)
 
 
-def _sweep(pt, tr: _Trace, s, penalty, acts, soc0, traj, vtraj):
+def _sweep(pt, tr: _Trace, s, penalty, acts, soc0, traj, vtraj, cands=None):
     """One relaxation sweep: every step at once at the guessed SOC and speed trajectories.
 
     Returns the decisions, fuel, speed error and the SOC and speed trajectories the
-    decisions produce when each step starts from the guessed SOC and speed.
+    decisions produce when each step starts from the guessed SOC and speed. With
+    ``cands`` (:class:`_Candidates` of this trace and grid) the same sweep reuses the
+    reference steps.
     """
+    if cands is not None:
+        return cands.sweep(s, penalty, soc0, traj, vtraj)
     n = traj.shape[0] - 1
     k_f = s.size
     chunk = max(1, _CHUNK_ELEMENTS // (k_f * acts.size))
@@ -263,7 +297,173 @@ def _sweep(pt, tr: _Trace, s, penalty, acts, soc0, traj, vtraj):
     return act, fuel, err, new, vnew
 
 
-def _relaxation(pt, tr: _Trace, s, penalty, acts, soc0, guess, vguess, max_sweeps):
+class _Candidates:
+    """Every candidate of every step of a trace, stepped once at a reference SOC.
+
+    The SOC enters :meth:`EECVT.step` only through the battery: its power window
+    (:meth:`EECVT.battery_window`) and its response to the bus power
+    (:func:`hevgym.physics.battery.solve`). Where no battery limit shapes a candidate's
+    step (no limit flag at the reference SOC, and its bus power strictly inside the window
+    at the SOC in question) every torque, the fuel and the bus power are the same at any
+    SOC, and the step at that SOC differs only in the battery's response, which is
+    recomputed here with the same arithmetic. Every other candidate (a limit binds, or the
+    vehicle trails the trace so the step's demand differs) is stepped exactly. So a sweep
+    over these candidates gives the decisions, fuel and SOC of :meth:`EECVT.step` itself
+    (the tests check it against direct steps) at a fraction of its cost: the reference
+    steps are computed once per cycle instead of once per sweep and factor.
+    """
+
+    def __init__(self, pt: EECVT, tr: _Trace, acts: np.ndarray, soc_ref: float) -> None:
+        self.pt, self.tr, self.acts = pt, tr, acts
+        self.on, self.w, self.t = pt.engine_command(acts)
+        n, c = tr.v.size - 1, acts.size
+        self.fuel = np.empty((n, c))
+        self.p_bus = np.empty((n, c))
+        self.speed = np.empty((n, c))
+        self.err = np.empty((n, c))
+        self.infeas = np.empty((n, c))
+        self.limited = np.empty((n, c), dtype=bool)
+        self.boundable = np.empty((n, c), dtype=bool)
+        w_e = np.empty((n, c))
+        chunk = max(1, _CHUNK_ELEMENTS // c)
+        for lo in range(0, n, chunk):
+            sl = slice(lo, min(n, lo + chunk))
+            d = expand_demand(demand_at(tr.demand, sl))
+            r = pt.step(d, soc_ref, self.on, self.w, self.t, tr.dt)
+            self.fuel[sl], self.p_bus[sl] = r.fuel_g, r.battery_power_w
+            self.speed[sl], self.err[sl] = r.speed_mps, r.speed_error_mps
+            self.infeas[sl] = infeasibility_g(r)
+            self.limited[sl] = (r.flags & _SOC_LIMITED) != 0
+            self.boundable[sl] = (r.flags & (SHORTFALL | BATTERY_DISCHARGE_LIMIT)) == 0
+            w_e[sl] = r.engine_speed_rad_s
+        # Lower bound of a limited candidate's fuel (see _rows): the Willans line at the
+        # indicated efficiency of zero load, the highest at each speed (Eq. 4.12).
+        eng = pt.vehicle.engine
+        eta_max = engine_model.indicated_efficiency(eng, 0.0, w_e)
+        on = w_e > 0.0
+        self.fuel_per_w = np.where(on, 1e3 * tr.dt / (eta_max * eng.fuel_lhv_j_per_kg), 0.0)
+        self.friction_w = engine_model.friction_torque_nm(eng, w_e) * w_e
+        # Shaft power of each step plus the accessories: with the charge (+q) the engine's
+        # least power (machine and brake losses are >= 0).
+        d = tr.demand
+        self.c0 = (d.shaft_torque_nm * d.shaft_speed_rad_s + pt.vehicle.accessory_power_w)[:, None]
+
+    def sweep(self, s, penalty, soc0, traj, vtraj):
+        """:func:`_sweep` over these candidates (same arguments and results)."""
+        tr = self.tr
+        n = traj.shape[0] - 1
+        chunk = max(1, _CHUNK_ELEMENTS // (s.size * self.acts.size))
+        act, fuel, err, nxt, v_end = (np.empty((n, s.size)) for _ in range(5))
+        for lo in range(0, n, chunk):
+            sl = slice(lo, min(n, lo + chunk))
+            act[sl], fuel[sl], err[sl], nxt[sl], v_end[sl] = self._rows(
+                sl, s, penalty, traj[:-1][sl], vtraj[:-1][sl]
+            )
+        new = np.empty_like(traj)
+        new[0] = soc0
+        new[1:] = soc0 + np.cumsum(nxt - traj[:-1], axis=0)
+        vnew = np.empty_like(vtraj)
+        vnew[0] = tr.v[0]
+        vnew[1:] = v_end
+        return act, fuel, err, new, vnew
+
+    def sequential(self, s, penalty, soc0) -> EcmsRun:
+        """:func:`_sequential` over these candidates (the same run, step by step)."""
+        n, k_f = self.tr.v.size - 1, s.size
+        soc = np.empty((n + 1, k_f))
+        soc[0] = soc0
+        speed = np.empty((n + 1, k_f))
+        speed[0] = self.tr.v[0]
+        act, fuel, err = (np.empty((n, k_f)) for _ in range(3))
+        for k in range(n):
+            sl = slice(k, k + 1)
+            act[sl], fuel[sl], err[sl], soc[k + 1 : k + 2], speed[k + 1 : k + 2] = self._rows(
+                sl, s, penalty, soc[sl], speed[sl]
+            )
+        return EcmsRun(s, act, soc, fuel, err, 0, speed)
+
+    def _cost_bound(self, sl: slice, weight, p_dis, p_chg):
+        """Lower bound of the equivalent fuel of every candidate of steps ``sl`` [g].
+
+        With the bus power ``-q`` (the battery delivers at most ``p_dis``, absorbs at most
+        ``p_chg``), the power balance of the step gives the engine at least
+        ``P_e >= T_d' omega_d + P_acc + q`` (machine, battery and brake losses are >= 0),
+        so its fuel is at least ``(max(P, 0) + T_f omega) / (eta_i(omega, 0) Q_LHV)`` (the
+        Willans line with the best indicated efficiency at that speed), and the battery's
+        chemical energy is at least its terminal energy ``-q dt`` (the I^2 R loss is >= 0).
+        The bound is piecewise linear and convex in q, so its least value over
+        ``[-p_dis, p_chg]`` is at an end or at the kink ``q = -(T_d' omega_d + P_acc)``.
+        """
+        c0 = self.c0[sl, None, :]
+        a = self.fuel_per_w[sl, None, :]
+        fric = self.friction_w[sl, None, :]
+        w = battery_fuel_equivalent_g(self.pt, self.tr.dt, weight)[..., None]
+        q_lo, q_hi = -p_dis[..., None], p_chg[..., None]
+
+        def at(q):
+            return a * (np.maximum(c0 + q, 0.0) + fric) - w * q
+
+        return np.minimum(np.minimum(at(q_lo), at(q_hi)), at(np.clip(-c0, q_lo, q_hi)))
+
+    def _rows(self, sl: slice, s, penalty, soc, v0):
+        """Decisions of steps ``sl`` from SOCs and start speeds (steps, factors)."""
+        pt, tr = self.pt, self.tr
+        bp = pt.vehicle.battery
+        weight = s if penalty is None else s * np.asarray(penalty(soc), dtype=float)
+        weight = np.broadcast_to(weight, soc.shape)
+        p_dis, p_chg, _ = pt.battery_window(soc, np.asarray(tr.dt, dtype=float))
+        pb = self.p_bus[sl, None, :]
+        fuel0 = self.fuel[sl, None, :]
+        # The battery's response at the actual SOC: battery.solve's arithmetic, per element.
+        v_oc = battery_model.ocv_v(bp, soc)[..., None]
+        r_b = battery_model.resistance_ohm(bp, soc[..., None], pb)
+        cur, _ = battery_model.current_a(v_oc, r_b, pb)
+        soc_next = soc[..., None] + (-cur / bp.capacity_c) * tr.dt
+        e_b = (cur * v_oc) * tr.dt
+        cost = fuel0 + battery_fuel_equivalent_g(pt, e_b, weight[..., None])
+        cost = cost + self.infeas[sl, None, :]
+        m_dis = _WINDOW_MARGIN_REL * np.abs(p_dis) + _WINDOW_MARGIN_W
+        m_chg = _WINDOW_MARGIN_REL * np.abs(p_chg) + _WINDOW_MARGIN_W
+        on_trace = (v0 == tr.v[:-1][sl, None])[..., None]
+        near_dis = pb > (p_dis - m_dis)[..., None]
+        exact = self.limited[sl, None, :] | near_dis | (pb < (m_chg - p_chg)[..., None]) | ~on_trace
+        # A limited candidate need not be stepped if a lower bound of its cost exceeds the
+        # best candidate that is known exactly: it cannot be ECMS's choice.
+        best = np.min(np.where(exact, np.inf, cost), axis=-1, keepdims=True)
+        # (Not where the discharge limit is near: there the vehicle may fall short of the
+        # trace, and the power balance of the bound is that of the trace's demand.)
+        bound = exact & on_trace & ~near_dis & self.boundable[sl, None, :]
+        bound &= (weight > 0.0)[..., None]
+        bound &= np.isfinite(best)
+        if np.any(bound):
+            lb = self._cost_bound(sl, weight, p_dis + m_dis, p_chg + m_chg)
+            skip = bound & (lb > best + 1e-9 * np.abs(best) + 1e-9)
+            exact &= ~skip
+            cost[skip] = np.inf
+        shape = cost.shape
+        fuel = np.array(np.broadcast_to(fuel0, shape))
+        err = np.array(np.broadcast_to(self.err[sl, None, :], shape))
+        speed = np.array(np.broadcast_to(self.speed[sl, None, :], shape))
+        k, f, j = np.nonzero(exact)
+        if k.size:
+            ks = k + sl.start
+            d = pt.demand(v0[k, f], tr.v[1:][ks], tr.dt, tr.g[ks])
+            r = pt.step(d, soc[k, f], self.on[j], self.w[j], self.t[j], tr.dt)
+            cost[k, f, j] = (
+                r.fuel_g
+                + battery_fuel_equivalent_g(pt, r.energy_battery_j, weight[k, f])
+                + infeasibility_g(r)
+            )
+            fuel[k, f, j], err[k, f, j] = r.fuel_g, r.speed_error_mps
+            speed[k, f, j], soc_next[k, f, j] = r.speed_mps, r.soc
+        best = np.argmin(cost, axis=-1)[..., None]
+        picked = (
+            np.take_along_axis(x, best, axis=-1)[..., 0] for x in (fuel, err, soc_next, speed)
+        )
+        return (self.acts[best[..., 0]], *picked)
+
+
+def _relaxation(pt, tr: _Trace, s, penalty, acts, soc0, guess, vguess, max_sweeps, cands=None):
     """Waveform relaxation; returns the run and a per-factor convergence mask."""
     n = tr.v.size - 1
     k_f = s.size
@@ -284,7 +484,7 @@ def _relaxation(pt, tr: _Trace, s, penalty, acts, soc0, guess, vguess, max_sweep
         if live.size == 0:
             break
         a, f, e, new, vnew = _sweep(
-            pt, tr, s[live], penalty, acts, soc0, traj[:, live], vtraj[:, live]
+            pt, tr, s[live], penalty, acts, soc0, traj[:, live], vtraj[:, live], cands
         )
         sweeps += 1
         change = np.max(np.abs(new - traj[:, live]), axis=0)
@@ -310,6 +510,7 @@ def run_ecms(
     method: str = "relaxation",
     soc_guess: np.ndarray | None = None,
     speed_guess: np.ndarray | None = None,
+    reuse_steps: bool = True,
 ) -> EcmsRun:
     """Drive ``cycle`` with ECMS for one or several equivalence factors at once.
 
@@ -325,6 +526,10 @@ def run_ecms(
     soc_guess, speed_guess
         Initial SOC and speed trajectories ``(n_steps + 1, K)`` for the relaxation (warm
         start; the speed defaults to the trace).
+    reuse_steps
+        Relaxation only: step every candidate of the trace once at the initial SOC and
+        reuse those steps wherever no battery limit makes them depend on the SOC (the same
+        run, cheaper; see :class:`_Candidates`). ``False`` steps every sweep afresh.
 
     Notes
     -----
@@ -342,14 +547,24 @@ def run_ecms(
         return _sequential(powertrain, tr, s, penalty, acts, soc0)
     if method != "relaxation":
         raise ConfigError(f"method={method!r} must be 'relaxation' or 'sequential'")
+    cands = _Candidates(powertrain, tr, acts, soc0) if reuse_steps else None
+    return _run_relaxation(powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, cands)
+
+
+def _run_relaxation(powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, cands):
+    """The relaxation run of :func:`run_ecms`, with the sequential fallback."""
+    sweeps = MAX_RELAXATION_SWEEPS if cands is None else MAX_RELAXATION_SWEEPS_REUSED
     run, done = _relaxation(
-        powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, MAX_RELAXATION_SWEEPS
+        powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, sweeps, cands
     )
     if np.all(done):
         return run
     # Factors whose sweeps did not settle (e.g. runs pinned at the SOC window) run stepwise.
     bad = np.flatnonzero(~done)
-    seq = _sequential(powertrain, tr, s[bad], penalty, acts, soc0)
+    if cands is None:
+        seq = _sequential(powertrain, tr, s[bad], penalty, acts, soc0)
+    else:
+        seq = cands.sequential(s[bad], penalty, soc0)
     act, soc, fuel, err, speed = (
         np.array(x) for x in (run.actions, run.soc, run.fuel_g, run.speed_error_mps, run.speed_mps)
     )
@@ -357,6 +572,18 @@ def run_ecms(
         seq.actions, seq.soc, seq.fuel_g, seq.speed_error_mps, seq.speed_mps
     )  # fmt: skip
     return EcmsRun(s, act, soc, fuel, err, run.sweeps, speed)
+
+
+class TuningError(ConvergenceError):
+    """:func:`tune_equivalence` found no charge-sustaining factor.
+
+    ``closest_factor`` is the factor whose run came closest to balancing the cycle (None
+    where SOC_d keeps one sign over the whole search range).
+    """
+
+    def __init__(self, closest_factor: float | None, message: str) -> None:
+        super().__init__(message)
+        self.closest_factor = closest_factor
 
 
 @dataclass(frozen=True)
@@ -393,6 +620,7 @@ def tune_equivalence(
     initial: tuple[float, ...] = (2.6, 3.0, 3.4),
     bounds: tuple[float, float] = (0.05, 50.0),
     method: str = "relaxation",
+    reuse_steps: bool = True,
 ) -> TuningResult:
     """Tune the equivalence factor until the cycle is charge sustaining (Eq. 4.24-4.26).
 
@@ -410,6 +638,9 @@ def tune_equivalence(
         cycle cannot be balanced.
     method
         ``"relaxation"`` (default) or ``"sequential"`` cycle runs (see :func:`run_ecms`).
+    reuse_steps
+        Relaxation only: step the trace's candidates once and reuse them in every pass (see
+        :func:`run_ecms`).
 
     Returns
     -------
@@ -447,11 +678,17 @@ def tune_equivalence(
     pts: list[list] = []
     history: list[tuple[float, float]] = []
     passes = 0
+    trusted = [True]  # whether one-sweep estimates may stand in for exact runs
+
+    reuse = reuse_steps and method != "sequential"
+    cands = _Candidates(powertrain, tr, acts, soc0) if reuse else None
 
     def exact(factor: float, guess: np.ndarray, vguess: np.ndarray) -> EcmsRun:
-        return run_ecms(
-            powertrain, cycle, factor, penalty, acts, soc0, method=method,
-            soc_guess=guess[:, None], speed_guess=vguess[:, None],
+        if method == "sequential":
+            return run_ecms(powertrain, cycle, factor, penalty, acts, soc0, method=method)
+        return _run_relaxation(
+            powertrain, tr, np.array([float(factor)]), penalty, acts, soc0, guess[:, None],
+            vguess[:, None], cands,
         )  # fmt: skip
 
     def evaluate(factors: np.ndarray, guesses: np.ndarray, vguesses: np.ndarray) -> None:
@@ -465,7 +702,16 @@ def tune_equivalence(
                 pts.append([float(f), dev, run.soc[:, j], run.column(j), run.speed_mps[:, j]])
                 history.append((float(f), dev))
             return
-        _, _, _, new, vnew = _sweep(powertrain, tr, factors, penalty, acts, soc0, guesses, vguesses)
+        if not trusted[0]:
+            for j, f in enumerate(factors):
+                run = exact(f, guesses[:, j], vguesses[:, j])
+                dev = float(run.soc_deviation[0])
+                pts.append([float(f), dev, run.soc[:, 0], run, run.speed_mps[:, 0]])
+                history.append((float(f), dev))
+            return
+        _, _, _, new, vnew = _sweep(
+            powertrain, tr, factors, penalty, acts, soc0, guesses, vguesses, cands
+        )
         for j, f in enumerate(factors):
             pts.append([float(f), float(new[-1, j] - soc0), new[:, j], None, vnew[:, j]])
             history.append((float(f), float(new[-1, j] - soc0)))
@@ -479,6 +725,9 @@ def tune_equivalence(
             p[4] = run.speed_mps[:, 0]
             history.append((p[0], p[1]))
             if abs(p[1]) > tol:
+                # The one-sweep estimates mislead here (SOC_d jumps nearby): from now on
+                # every pass runs its factor exactly.
+                trusted[0] = False
                 return None
         return TuningResult(p[0], p[3], passes, tuple(history))
 
@@ -512,10 +761,12 @@ def tune_equivalence(
             fa *= 0.5 ** (stuck - 1)
         elif stuck <= -2:
             fb *= 0.5 ** (-stuck - 1)
-        if b[0] - a[0] <= 1e-12 * max(1.0, abs(b[0])):
-            # The bracket closed on one factor. If an end is a one-sweep estimate, run it
-            # exactly and search on; if both are exact, SOC_d(s) (piecewise constant: the
-            # candidates are discrete) jumps across the tolerance band here.
+        closed = b[0] - a[0] <= 1e-12 * max(1.0, abs(b[0]))
+        if closed or not trusted[0]:
+            # The bracket closed on one factor (or the estimates mislead). If an end is a
+            # one-sweep estimate, run it exactly and search on; if both are exact and the
+            # bracket closed, SOC_d(s) (piecewise constant: the candidates are discrete)
+            # jumps across the tolerance band here.
             stale = [q for q in (a, b) if q[3] is None]
             if stale:
                 for q in stale:
@@ -525,10 +776,12 @@ def tune_equivalence(
                     history.append((q[0], q[1]))
                 passes += 1
                 continue
-            raise ConvergenceError(
+        if closed:
+            raise TuningError(
+                a[0],
                 f"ECMS cannot balance cycle {cycle.name!r}: SOC_d jumps from {a[1]:+.4g} to "
                 f"{b[1]:+.4g} at equivalence factor {a[0]:.6g} (tolerance {tol:g}); a finer "
-                "candidate grid (more action levels) makes the jump smaller"
+                "candidate grid (more action levels) makes the jump smaller",
             )
         g = (fb - fa) / (b[0] - a[0])  # Eq. (4.26)
         s_new = b[0] - fb / g  # Eq. (4.25)
@@ -544,16 +797,18 @@ def tune_equivalence(
             stuck = stuck + 1 if stuck >= 0 else 1
     ends = sorted(pts, key=lambda q: q[0])
     if all(p[1] < 0 for p in pts) or all(p[1] > 0 for p in pts):
-        raise ConvergenceError(
+        raise TuningError(
+            None,
             f"ECMS cannot balance cycle {cycle.name!r}: SOC_d = SOC(t_f) - SOC(0) is "
             f"{ends[0][1]:+.4g} at equivalence {ends[0][0]:.4g} and {ends[-1][1]:+.4g} at "
             f"{ends[-1][0]:.4g}; it keeps one sign over the search range "
             f"[{lo_b:g}, {hi_b:g}], so no factor makes the cycle charge sustaining "
-            f"(|SOC_d| <= {tol:g})"
+            f"(|SOC_d| <= {tol:g})",
         )
     best = min(pts, key=lambda q: abs(q[1]))
-    raise ConvergenceError(
+    raise TuningError(
+        best[0],
         f"ECMS tuning on cycle {cycle.name!r} did not reach |SOC_d| <= {tol:g} in "
         f"{passes} passes (max_iter={max_iter}); closest: SOC_d={best[1]:+.4g} at "
-        f"equivalence {best[0]:.6g}"
+        f"equivalence {best[0]:.6g}",
     )

@@ -173,3 +173,24 @@ def test_runs_after_a_shortfall_start_from_the_speed_reached():
     rep = replay(pt, sl, fast.actions[:, 0], 0.55)
     np.testing.assert_allclose(rep.soc, fast.soc[:, 0], rtol=0, atol=1e-12)
     np.testing.assert_allclose(rep.fuel_g, fast.fuel_g[:, 0], rtol=1e-12, atol=1e-12)
+
+
+def test_reused_reference_steps_give_the_stepwise_decisions():
+    """Reusing the reference steps (and skipping candidates by the cost bound) changes no
+    decision, fuel or SOC: checked on a Chapter 4 design whose engine is often derated."""
+    from hevgym.design.space import latin_hypercube, vehicle_for_design
+
+    pt = EECVT(vehicle_for_design(latin_hypercube(240, 0)[3]))
+    sl = _slice("udds", 0, 400)
+    s = np.array([2.4, 2.8, 3.3])
+    fast = run_ecms(pt, sl, s)
+    slow = run_ecms(pt, sl, s, reuse_steps=False)
+    seq = run_ecms(pt, sl, s, method="sequential")
+    for other in (slow, seq):
+        np.testing.assert_array_equal(fast.actions, other.actions)
+        np.testing.assert_allclose(fast.soc, other.soc, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.fuel_g, other.fuel_g, rtol=1e-12, atol=1e-12)
+    a = tune_equivalence(pt, sl)
+    b = tune_equivalence(pt, sl, reuse_steps=False)
+    assert a.equivalence == b.equivalence
+    np.testing.assert_array_equal(a.run.actions, b.run.actions)
