@@ -7,7 +7,11 @@ equivalence factor by the secant search until each cycle is charge sustaining
 residual SOC deviation, which is below 0.1 % SOC), the combined MPG (Eq. 4.2), J_c and the
 constraints of Table 4.7. The ECMS candidates are 41 engine powers on the optimal-BSFC line
 (engine off included); where no factor balances a cycle on that grid, 81
-levels are tried. A design that cannot follow a trace within ``MAX_SPEED_ERROR_MPS`` violates
+levels are tried. The secant search starts from a bracket around the factor this family of
+designs settles at (:data:`INITIAL_FACTORS`); HWFET starts from UDDS's tuned factor and the
+81-level grid from the 41-level search's closest factor (neighbouring problems have nearly
+the same factor, so the search needs fewer passes; any factor it accepts meets the same
+tolerance). A design that cannot follow a trace within ``MAX_SPEED_ERROR_MPS`` violates
 ``trace_following``. A design whose cycle cannot be balanced is reported with the error
 instead of a number. The function is picklable, so sweeps run it in worker processes or on
 Ray unchanged.
@@ -31,13 +35,21 @@ CANDIDATE_LEVELS = (41, 81)  # ECMS action grids tried in turn (see ecms_mpg)
 # A design must follow both traces: a larger shortfall is the violation "trace_following"
 # (Table 4.7's acceleration constraint is a proxy for it; this checks it on the cycles).
 MAX_SPEED_ERROR_MPS = 0.5
+# First secant pass on UDDS: the tuned factors of the Chapter 4 design space lie in about
+# 2.65-2.9 (the engine's fuel per joule against the battery's round trip).
+INITIAL_FACTORS = (2.6, 2.75, 2.9)
+# Relative half-width of the bracket started from a related problem's factor.
+SEEDED_HALF_WIDTH = 0.03
 
 
-def ecms_mpg(vehicle, cycle, architecture: str = "eecvt") -> tuple[float, float, float]:
+def ecms_mpg(
+    vehicle, cycle, architecture: str = "eecvt", seed_factor: float | None = None
+) -> tuple[float, float, float]:
     """Charge-sustaining ECMS on one cycle: MPG, the tuned factor, the largest speed error.
 
     The MPG is Eq. 3.30-corrected over the distance actually driven (a design too weak to
-    follow the trace drives less than the cycle's distance).
+    follow the trace drives less than the cycle's distance). ``seed_factor`` (a related
+    problem's tuned factor) centres the first secant pass; default :data:`INITIAL_FACTORS`.
     """
     from baselines.ecms import tune_equivalence
     from hevgym import metrics
@@ -46,13 +58,18 @@ def ecms_mpg(vehicle, cycle, architecture: str = "eecvt") -> tuple[float, float,
     pt = make_powertrain(vehicle, architecture)
     # SOC_d(s) is piecewise constant in the equivalence factor (the candidates are
     # discrete); where it jumps over the tolerance band a finer candidate grid is tried.
+    initial = INITIAL_FACTORS if seed_factor is None else _bracket(seed_factor)
     for levels in CANDIDATE_LEVELS:
         try:
-            tuned = tune_equivalence(pt, cycle, actions=np.linspace(-1, 1, levels), max_iter=30)
+            tuned = tune_equivalence(
+                pt, cycle, actions=np.linspace(-1, 1, levels), max_iter=30, initial=initial
+            )
             break
-        except ConvergenceError:
+        except ConvergenceError as exc:
             if levels == CANDIDATE_LEVELS[-1]:
                 raise
+            if getattr(exc, "closest_factor", None) is not None:
+                initial = _bracket(exc.closest_factor)
     run = tuned.run
     fuel = float(np.sum(run.fuel_g[:, 0]))
     soc = run.soc[:, 0]
@@ -89,7 +106,7 @@ def evaluate_design(
     broken = out["violations"]
     try:
         mpg_u, s_u, err_u = ecms_mpg(vehicle, _cycle(urban), architecture)
-        mpg_h, s_h, err_h = ecms_mpg(vehicle, _cycle(highway), architecture)
+        mpg_h, s_h, err_h = ecms_mpg(vehicle, _cycle(highway), architecture, seed_factor=s_u)
     except (ConvergenceError, InfeasibleError) as exc:
         out.update(mpg_udds=None, mpg_hwfet=None, mpg_combined=None, error=str(exc))
         out["feasible"] = False
@@ -107,6 +124,10 @@ def evaluate_design(
             out["feasible"] = False
     out["wall_s"] = time.perf_counter() - start
     return out
+
+
+def _bracket(factor: float) -> tuple[float, float]:
+    return (factor * (1.0 - SEEDED_HALF_WIDTH), factor * (1.0 + SEEDED_HALF_WIDTH))
 
 
 def _cycle(spec):
