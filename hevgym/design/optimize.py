@@ -67,11 +67,23 @@ def optimise(
     with_deviation: bool = True,
     reading: str = "consistent",
     maxiter: int = 200,
+    bounds_unit: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> OptimumResult:
-    """Minimise J^ = J_f + alpha J_c (+ J_d) (Eq. 4.35) with SLSQP from each start."""
+    """Minimise J^ = J_f + alpha J_c (+ J_d) (Eq. 4.35) with SLSQP from each start.
+
+    ``bounds_unit`` (lower, upper in unit coordinates, within [-1, 1]) restricts the search
+    to a box, e.g. a trust region (:mod:`hevgym.design.infill`); default the whole space.
+    Starts outside the box are clipped into it.
+    """
     if alpha < 0:
         raise ConfigError(f"alpha={alpha!r} must be >= 0")
     starts = np.atleast_2d(np.asarray(starts, dtype=float))
+    if bounds_unit is None:
+        lo_u, hi_u = -np.ones(len(LOWER)), np.ones(len(LOWER))
+    else:
+        lo_u, hi_u = (np.clip(np.asarray(b, dtype=float), -1.0, 1.0) for b in bounds_unit)
+        if lo_u.shape != LOWER.shape or hi_u.shape != LOWER.shape or np.any(lo_u > hi_u):
+            raise ConfigError(f"bounds_unit={bounds_unit!r}: need two 7-vectors, lower <= upper")
 
     def objective(u: np.ndarray) -> float:
         x = from_unit(u)
@@ -90,9 +102,9 @@ def optimise(
     for x0 in starts:
         res = minimize(
             objective,
-            to_unit(x0),
+            np.clip(to_unit(x0), lo_u, hi_u),
             method="SLSQP",
-            bounds=[(-1.0, 1.0)] * len(LOWER),
+            bounds=list(zip(lo_u, hi_u, strict=True)),
             constraints=[{"type": "ineq", "fun": cons}],
             options={"maxiter": maxiter, "ftol": 1e-9},
         )
