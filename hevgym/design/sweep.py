@@ -220,3 +220,46 @@ def export_csv(db: str | Path, path: str | Path) -> Path:
     finally:
         con.close()
     return path
+
+
+def import_csv(path: str | Path, db: str | Path, n: int, seed: int) -> int:
+    """Load a table written by :func:`export_csv` into ``db`` (the inverse, for resuming
+    or extending a sweep from its exported table). Returns the number of rows stored.
+
+    Raises
+    ------
+    ConfigError
+        If a row's design is not design ``idx`` of the ``(n, seed)`` Latin hypercube.
+    """
+    designs = latin_hypercube(n, seed)
+    con = _connect(db)
+    stored = 0
+    try:
+        _check_sweep(con, n, seed)
+        with Path(path).open(newline="") as fh:
+            for row in csv.DictReader(fh):
+                idx = int(row["idx"])
+                x = np.array([float(row[k]) for k in NAMES])
+                if not 0 <= idx < n or not np.allclose(x, designs[idx], rtol=1e-12, atol=0):
+                    raise ConfigError(
+                        f"{path}: row idx={idx} is not design {idx} of the n={n}, seed={seed} sweep"
+                    )
+
+                def num(key, row=row):
+                    return None if row[key] == "" else float(row[key])
+
+                result = {
+                    "feasible": bool(int(row["feasible"])),
+                    "violations": json.loads(row["violations"]),
+                    "mpg_udds": num("mpg_udds"),
+                    "mpg_hwfet": num("mpg_hwfet"),
+                    "mpg_combined": num("mpg_combined"),
+                    "j_c": num("j_c"),
+                    "wall_s": num("wall_s"),
+                    "error": row["error"] or None,
+                }
+                _write(con, idx, designs[idx], result)
+                stored += 1
+    finally:
+        con.close()
+    return stored
