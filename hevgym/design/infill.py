@@ -1,0 +1,337 @@
+"""Trust-region infill: optimise on the surrogate only where true ECMS confirms it.
+
+A polynomial fitted to a few hundred Latin-hypercube designs is accurate where the samples
+are and extrapolates badly elsewhere, and an optimiser on the surrogate goes straight to
+where it is wrong (Section 4.3 checks the optimum with true ECMS for that reason). The loop
+here is the standard trust-region management of surrogate-based design optimisation:
+
+1. fit the surrogates (Eq. 4.27-4.34, orders searched) on every design evaluated so far;
+2. minimise J^ = J_f + alpha J_c + J_d (Eq. 4.35) with SLSQP inside the trust region, a box
+   of half-width ``radius`` (unit coordinates, each variable mapped to [-1, 1]) around the
+   centre, the best design true ECMS has confirmed so far;
+3. evaluate that optimum with true ECMS, and ``n_nearby`` designs around it (a Latin
+   hypercube in half the box), and add them to the samples;
+4. if the surrogate's combined MPG at the optimum is within ``tol`` of true ECMS's, and the
+   design is feasible, stop; else compare the true improvement of J with the predicted one
+   (rho): the centre moves to the optimum where J improved, the box grows where rho is
+   high and shrinks where the prediction was poor.
+
+Every planned and evaluated design is written to the sweep's SQLite database as it
+completes (tables ``infill_plan`` and ``infill_designs``), so a killed loop restarts where
+it stopped and repeats no evaluation: the plan of an iteration is stored before any of its
+designs is evaluated, and a restart finishes the stored plan.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from hevgym.design import surrogate as sg
+from hevgym.design.costs import combined_mpg, component_cost, deviation_penalty
+from hevgym.design.optimize import optimise
+from hevgym.design.space import NAMES, from_unit, to_unit
+from hevgym.errors import ConfigError
+
+# Trust-region management (Conn, Gould and Toint, Trust-Region Methods, 2000, Ch. 6).
+GROW_RATIO, SHRINK_RATIO = 0.75, 0.25  # rho above / below which the box grows / shrinks
+GROW, SHRINK = 1.5, 0.5
+MIN_RADIUS = 0.02  # a box this small (1 % of each range) ends the search
+
+
+@dataclass(frozen=True)
+class InfillSettings:
+    """Knobs of :func:`run_infill` (see the module docstring)."""
+
+    alpha: float = 1.0
+    tol: float = 0.03
+    radius: float = 0.25
+    n_nearby: int = 6
+    max_iter: int = 10
+    starts: int = 6
+    seed: int = 0
+
+    def check(self) -> None:
+        """Raise :class:`ConfigError` naming a bad setting."""
+        if self.alpha < 0:
+            raise ConfigError(f"alpha={self.alpha!r} must be >= 0")
+        if not 0 < self.tol < 1:
+            raise ConfigError(f"tol={self.tol!r} must be in (0, 1)")
+        if not MIN_RADIUS <= self.radius <= 2.0:
+            raise ConfigError(f"radius={self.radius!r} must be in [{MIN_RADIUS}, 2]")
+        if self.n_nearby < 0 or self.max_iter < 1 or self.starts < 1:
+            raise ConfigError(
+                f"n_nearby={self.n_nearby}, max_iter={self.max_iter}, starts={self.starts}: "
+                "need n_nearby >= 0, max_iter >= 1, starts >= 1"
+            )
+
+
+def _connect(db: str | Path) -> sqlite3.Connection:
+    con = sqlite3.connect(str(db))
+    con.execute(
+        "CREATE TABLE IF NOT EXISTS infill_plan (alpha REAL, iteration INTEGER, "
+        "plan TEXT, PRIMARY KEY (alpha, iteration))"
+    )
+    con.execute(
+        "CREATE TABLE IF NOT EXISTS infill_designs (alpha REAL, iteration INTEGER, "
+        "k INTEGER, x TEXT, result TEXT, PRIMARY KEY (alpha, iteration, k))"
+    )
+    con.commit()
+    return con
+
+
+def _sweep_samples(db: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from hevgym.design.sweep import load_results
+
+    rows = load_results(db)
+    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
+    return rows["x"][ok], rows["mpg_udds"][ok], rows["mpg_hwfet"][ok]
+
+
+def _true_j(result: dict[str, Any], alpha: float) -> float:
+    """J of Eq. 4.3 (with J_d, Eq. 4.35) from a true evaluation; inf if infeasible."""
+    if not result.get("feasible") or result.get("mpg_combined") is None:
+        return np.inf
+    mu, mh = result["mpg_udds"], result["mpg_hwfet"]
+    return float(
+        -combined_mpg(mu, mh) + alpha * result["j_c"] + deviation_penalty(np.array(mu), mh)
+    )
+
+
+def _predicted_j(models, x: np.ndarray, alpha: float) -> float:
+    mu = models["mpg_udds"].predict(x[None])
+    mh = models["mpg_hwfet"].predict(x[None])
+    return float((-combined_mpg(mu, mh) + alpha * component_cost(x) + deviation_penalty(mu, mh))[0])
+
+
+def _fit(x: np.ndarray, yu: np.ndarray, yh: np.ndarray, seed: int):
+    models, residuals = {}, {}
+    for key, y in (("mpg_udds", yu), ("mpg_hwfet", yh)):
+        model, res, _ = sg.search_orders(x, y, seed=seed)
+        # The order search holds 20 % out for its residual; the model used is refitted on all.
+        models[key] = sg.PolynomialSurrogate.fit(x, y, model.orders)
+        residuals[key] = res
+    return models, residuals
+
+
+def run_infill(
+    db: str | Path,
+    evaluate: Callable[[np.ndarray], dict[str, Any]],
+    settings: InfillSettings = InfillSettings(),
+    map_fn: Callable | None = None,
+    on_design: Callable[[int, int], None] | None = None,
+) -> dict[str, Any]:
+    """Run (or resume) the trust-region infill loop on the designs of sweep ``db``.
+
+    Parameters
+    ----------
+    db
+        The SQLite database of a sweep (:func:`hevgym.design.sweep.run_sweep`); the loop's
+        plans and evaluations are stored in it too.
+    evaluate
+        True evaluator of one design (:func:`hevgym.design.evaluator.evaluate_design`).
+    map_fn
+        ``map_fn(evaluate, designs)`` yielding ``(k, result)`` as designs complete (e.g. a
+        process pool); default one after another.
+    on_design
+        Called with ``(iteration, k)`` after each design is stored (to test interruption).
+
+    Returns
+    -------
+    dict
+        ``converged``, the final ``x``, its ``mpg_true`` and ``mpg_predicted`` (combined),
+        ``rel_error``, and ``history``: one row per iteration (centre, radius, optimum,
+        predicted and true combined MPG and J, rho, the surrogate's validation residuals).
+    """
+    settings.check()
+    alpha = float(settings.alpha)
+    x0, yu0, yh0 = _sweep_samples(db)
+    if len(x0) < 10:
+        raise ConfigError(f"{db}: only {len(x0)} evaluated designs; sweep more first")
+    con = _connect(db)
+    history: list[dict[str, Any]] = []
+    try:
+        done = _stored(con, alpha)
+        x_s, yu_s, yh_s = [x0], [yu0], [yh0]
+        # The centre starts at the best feasible design of the sweep (by the true J).
+        from hevgym.design.sweep import load_results
+
+        rows = load_results(db)
+        j_sweep = [
+            _true_j({k: rows[k][i] for k in ("feasible", "mpg_udds", "mpg_hwfet", "j_c")}
+                    | {"mpg_combined": rows["mpg_combined"][i]}, alpha)
+            if np.isfinite(rows["mpg_combined"][i]) else np.inf
+            for i in range(len(rows["idx"]))
+        ]  # fmt: skip
+        best = int(np.argmin(j_sweep))
+        centre, j_centre = to_unit(rows["x"][best]), float(j_sweep[best])
+        radius = settings.radius
+        converged = False
+        final = None
+        for it in range(settings.max_iter):
+            x_all = np.concatenate(x_s)
+            yu, yh = np.concatenate(yu_s), np.concatenate(yh_s)
+            models, residuals = _fit(x_all, yu, yh, settings.seed)
+            plan = _plan(con, alpha, it, models, centre, radius, settings)
+            results = _evaluate_plan(con, alpha, it, plan, done, evaluate, map_fn, on_design)
+            x_opt = plan[0]
+            for x, r in zip(plan, results, strict=True):
+                if r.get("mpg_udds") is not None and r.get("mpg_hwfet") is not None:
+                    x_s.append(x[None])
+                    yu_s.append(np.array([r["mpg_udds"]]))
+                    yh_s.append(np.array([r["mpg_hwfet"]]))
+            r_opt = results[0]
+            mu = float(models["mpg_udds"].predict(x_opt[None])[0])
+            mh = float(models["mpg_hwfet"].predict(x_opt[None])[0])
+            pred = float(combined_mpg(mu, mh))
+            true = r_opt.get("mpg_combined")
+            rel = None if true is None else abs(true - pred) / true
+            j_pred = _predicted_j(models, x_opt, alpha)
+            j_true = _true_j(r_opt, alpha)
+            predicted_gain = _predicted_j(models, from_unit(centre), alpha) - j_pred
+            rho = (j_centre - j_true) / predicted_gain if predicted_gain > 1e-12 else 0.0
+            row = {
+                "iteration": it,
+                "centre": from_unit(centre).tolist(),
+                "radius": radius,
+                "x": x_opt.tolist(),
+                "mpg_predicted": pred,
+                "mpg_true": true,
+                "rel_error": rel,
+                "j_predicted": j_pred,
+                "j_true": None if not np.isfinite(j_true) else j_true,
+                "rho": rho if np.isfinite(rho) else None,
+                "feasible": bool(r_opt.get("feasible")),
+                "violations": list(r_opt.get("violations", [])),
+                "error": r_opt.get("error"),
+                "n_samples": len(x_all),
+                "validation_residual": residuals,
+                "orders": {k: list(m.orders) for k, m in models.items()},
+            }
+            history.append(row)
+            final = row
+            if rel is not None and rel <= settings.tol and r_opt.get("feasible"):
+                converged = True
+                break
+            # Trust-region update: move to a better confirmed design, resize by rho.
+            if j_true < j_centre:
+                centre, j_centre = to_unit(x_opt), j_true
+            if rho >= GROW_RATIO and (rel is not None and rel <= settings.tol):
+                radius = min(2.0, GROW * radius)
+            elif rho < SHRINK_RATIO or rel is None or rel > settings.tol:
+                radius = SHRINK * radius
+            if radius < MIN_RADIUS:
+                break
+    finally:
+        con.close()
+    assert final is not None
+    return {
+        "alpha": alpha,
+        "converged": converged,
+        "x": final["x"],
+        "x_named": dict(zip(NAMES, final["x"], strict=True)),
+        "mpg_true": final["mpg_true"],
+        "mpg_predicted": final["mpg_predicted"],
+        "rel_error": final["rel_error"],
+        "tol": settings.tol,
+        "iterations": len(history),
+        "history": history,
+    }
+
+
+def _stored(con: sqlite3.Connection, alpha: float) -> dict[tuple[int, int], dict[str, Any]]:
+    rows = con.execute(
+        "SELECT iteration, k, result FROM infill_designs WHERE alpha=?", (alpha,)
+    ).fetchall()
+    return {(int(i), int(k)): json.loads(r) for i, k, r in rows}
+
+
+def _plan(con, alpha, it, models, centre, radius, settings: InfillSettings) -> list[np.ndarray]:
+    """The designs of iteration ``it``: the stored plan, or a new one (stored first)."""
+    row = con.execute(
+        "SELECT plan FROM infill_plan WHERE alpha=? AND iteration=?", (alpha, it)
+    ).fetchone()
+    if row is not None:
+        return [np.array(x, dtype=float) for x in json.loads(row[0])]
+    lo = np.maximum(centre - radius, -1.0)
+    hi = np.minimum(centre + radius, 1.0)
+
+    def predict(x):
+        return models["mpg_udds"].predict(x), models["mpg_hwfet"].predict(x)
+
+    rng = np.random.default_rng([settings.seed, it])
+    starts = from_unit(
+        np.vstack([centre, lo + (hi - lo) * rng.random((settings.starts - 1, centre.size))])
+    )
+    try:
+        opt = optimise(predict, alpha, starts, bounds_unit=(lo, hi))
+        x_opt = opt.x
+    except ConfigError:  # no feasible start in the box: probe the centre's neighbourhood
+        x_opt = from_unit(centre)
+    plan = [x_opt]
+    if settings.n_nearby:
+        from scipy.stats import qmc
+
+        u_opt = to_unit(x_opt)
+        half = 0.5 * radius
+        sample = qmc.LatinHypercube(d=centre.size, seed=rng).random(settings.n_nearby)
+        near = np.clip(u_opt + half * (2.0 * sample - 1.0), -1.0, 1.0)
+        plan += list(from_unit(near))
+    con.execute(
+        "INSERT INTO infill_plan VALUES (?, ?, ?)",
+        (alpha, it, json.dumps([x.tolist() for x in plan])),
+    )
+    con.commit()
+    return plan
+
+
+def _evaluate_plan(con, alpha, it, plan, done, evaluate, map_fn, on_design) -> list[dict]:
+    todo = [k for k in range(len(plan)) if (it, k) not in done]
+    if todo:
+        designs = [plan[k] for k in todo]
+        pairs = (
+            ((k, evaluate(x)) for k, x in zip(todo, designs, strict=True))
+            if map_fn is None
+            else ((todo[j], r) for j, r in map_fn(evaluate, designs))
+        )
+        for k, result in pairs:
+            payload = {key: _plain(v) for key, v in result.items()}
+            con.execute(
+                "INSERT OR IGNORE INTO infill_designs VALUES (?, ?, ?, ?, ?)",
+                (alpha, it, k, json.dumps(plan[k].tolist()), json.dumps(payload)),
+            )
+            con.commit()
+            done[(it, k)] = payload
+            if on_design is not None:
+                on_design(it, k)
+    return [done[(it, k)] for k in range(len(plan))]
+
+
+def _plain(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v
+
+
+def pool_map(workers: int) -> Callable:
+    """A ``map_fn`` for :func:`run_infill` on a local process pool of ``workers``."""
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    def map_fn(evaluate, designs):
+        if workers <= 1:
+            yield from enumerate(evaluate(x) for x in designs)
+            return
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(evaluate, x): j for j, x in enumerate(designs)}
+            for fut in as_completed(futures):
+                yield futures[fut], fut.result()
+
+    return map_fn
