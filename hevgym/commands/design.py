@@ -193,6 +193,41 @@ def _optimize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _infill(args: argparse.Namespace) -> int:
+    from hevgym.design.evaluator import evaluate_design
+    from hevgym.design.infill import InfillSettings, pool_map, run_infill
+    from hevgym.design.optimize import round_design
+
+    evaluate = functools.partial(evaluate_design, architecture=args.architecture)
+    out = {"results": []}
+    for alpha in _floats(args.alpha, name="alpha"):
+        settings = InfillSettings(
+            alpha=alpha, tol=args.tol, radius=args.radius, n_nearby=args.nearby,
+            max_iter=args.max_iter, seed=args.seed,
+        )  # fmt: skip
+        start = time.perf_counter()
+        res = run_infill(args.db, evaluate, settings, map_fn=pool_map(args.workers))
+        for row in res["history"]:
+            true = "-" if row["mpg_true"] is None else f"{row['mpg_true']:.2f}"
+            print(
+                f"alpha={alpha:g} iteration {row['iteration']}: radius {row['radius']:.3f} "
+                f"predicted {row['mpg_predicted']:.2f} mpg, ECMS {true} mpg"
+                + ("" if row["rel_error"] is None else f" ({100 * row['rel_error']:.1f} %)")
+            )
+        if res["converged"] and not args.no_rounding:
+            rounded = round_design(np.array(res["x"]))
+            res["x_rounded"] = rounded.tolist()
+            res["true_rounded"] = evaluate(rounded)
+        res["wall_s"] = time.perf_counter() - start
+        print(
+            f"alpha={alpha:g}: {'converged' if res['converged'] else 'NOT converged'} after "
+            f"{res['iterations']} iterations, x={np.round(res['x'], 3).tolist()}"
+        )
+        out["results"].append(res)
+    write_json(args.json, out)
+    return 0
+
+
 def _architecture_argument(parser: argparse.ArgumentParser) -> None:
     from hevgym.powertrain.architectures import available_architectures
 
@@ -253,3 +288,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     _architecture_argument(p)
     add_json_argument(p)
     p.set_defaults(func=_optimize)
+
+    p = dsub.add_parser(
+        "infill", help="trust-region infill until true ECMS confirms the surrogate's optimum"
+    )
+    p.add_argument("--db", required=True, help="a sweep's database (infill rows go there too)")
+    p.add_argument("--alpha", default="1,2")
+    p.add_argument("--tol", type=float, default=0.03, help="accepted relative MPG error")
+    p.add_argument("--radius", type=float, default=0.25, help="initial trust-region half-width")
+    p.add_argument("--nearby", type=int, default=6, help="designs added around each optimum")
+    p.add_argument("--max-iter", type=int, default=10)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--no-rounding", action="store_true", help="skip the rounded design")
+    _architecture_argument(p)
+    add_json_argument(p)
+    p.set_defaults(func=_infill)
