@@ -2,30 +2,34 @@
 
 Target (issue): the dissertation's 40,000-design study in one hour on two cores, i.e.
 about 11 designs/s, against the roughly 55 CPU-days its 2 CPU-minutes per design imply.
+The designs are the first ones of the documented 240-design sweep (seed 0), so the sample
+holds easy designs and ones ECMS cannot balance in about the sweep's proportion.
 """
 
 from __future__ import annotations
 
-import tempfile
 import time
-from pathlib import Path
+from concurrent.futures import ProcessPoolExecutor
+
+N_DESIGNS = 8
+SWEEP_N, SWEEP_SEED = 240, 0
 
 
-def _throughput(n: int = 4, workers: int = 2) -> dict[str, float]:
+def _throughput(n: int = N_DESIGNS, workers: int = 2) -> dict[str, float]:
     from hevgym.design.evaluator import evaluate_design
-    from hevgym.design.sweep import run_sweep
+    from hevgym.design.space import latin_hypercube
 
-    with tempfile.TemporaryDirectory() as tmp:
-        start = time.perf_counter()
-        summary = run_sweep(
-            n, 0, Path(tmp) / "bench.db", evaluate_design, workers=workers, progress=False
-        )
-        wall = time.perf_counter() - start
+    designs = latin_hypercube(SWEEP_N, SWEEP_SEED)[:n]
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        results = list(pool.map(evaluate_design, designs))
+    wall = time.perf_counter() - start
     return {
         "designs": float(n),
         "workers": float(workers),
+        "balanced": float(sum(r["mpg_combined"] is not None for r in results)),
         "wall_s": wall,
-        "designs_per_s": summary["n_done"] / wall,
+        "designs_per_s": n / wall,
         "target_designs_per_s": 11.0,
         "seed_designs_per_s": 2.0 / 120.0,
     }
@@ -33,10 +37,10 @@ def _throughput(n: int = 4, workers: int = 2) -> dict[str, float]:
 
 def _single() -> dict[str, float]:
     from hevgym.design.evaluator import evaluate_design
-    from hevgym.design.space import TABLE_4_9_ROUNDED
+    from hevgym.design.space import latin_hypercube
 
     start = time.perf_counter()
-    evaluate_design(TABLE_4_9_ROUNDED["alpha=1"])
+    evaluate_design(latin_hypercube(SWEEP_N, SWEEP_SEED)[0])
     wall = time.perf_counter() - start
     return {"wall_s": wall, "seed_s": 120.0, "speedup_vs_seed": 120.0 / wall}
 
