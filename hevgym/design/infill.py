@@ -11,10 +11,11 @@ here is the standard trust-region management of surrogate-based design optimisat
    centre, the best design true ECMS has confirmed so far;
 3. evaluate that optimum with true ECMS, and ``n_nearby`` designs around it (a Latin
    hypercube in half the box), and add them to the samples;
-4. if the surrogate's combined MPG at the optimum is within ``tol`` of true ECMS's, and the
-   design is feasible, stop; else compare the true improvement of J with the predicted one
-   (rho): the centre moves to the optimum where J improved, the box grows where rho is
-   high and shrinks where the prediction was poor.
+4. if the surrogate's combined MPG at the optimum is within ``tol`` of true ECMS's, the
+   design is feasible and its true J is no worse than the centre's (a confirmed optimum,
+   not merely a confirmed prediction), stop; else compare the true improvement of J with
+   the predicted one (rho): the centre moves to the optimum where J improved, the box
+   grows where rho is high and shrinks where the prediction was poor.
 
 Every planned and evaluated design is written to the sweep's SQLite database as it
 completes (tables ``infill_plan`` and ``infill_designs``), so a killed loop restarts where
@@ -216,13 +217,14 @@ def run_infill(
             }
             history.append(row)
             final = row
-            if rel is not None and rel <= settings.tol and r_opt.get("feasible"):
+            row["j_centre"] = None if not np.isfinite(j_centre) else j_centre
+            if rel is not None and rel <= settings.tol and j_true <= j_centre:
                 converged = True
                 break
             # Trust-region update: move to a better confirmed design, resize by rho.
             if j_true < j_centre:
                 centre, j_centre = to_unit(x_opt), j_true
-            if rho >= GROW_RATIO and (rel is not None and rel <= settings.tol):
+            if rho >= GROW_RATIO and rel is not None and rel <= settings.tol:
                 radius = min(2.0, GROW * radius)
             elif rho < SHRINK_RATIO or rel is None or rel > settings.tol:
                 radius = SHRINK * radius
@@ -242,6 +244,8 @@ def run_infill(
         "tol": settings.tol,
         "iterations": len(history),
         "history": history,
+        # The best design true ECMS has confirmed (the trust region's last centre).
+        "best_confirmed": {"x": from_unit(centre).tolist(), "j_true": j_centre},
     }
 
 
