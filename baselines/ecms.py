@@ -529,7 +529,8 @@ def run_ecms(
     reuse_steps
         Relaxation only: step every candidate of the trace once at the initial SOC and
         reuse those steps wherever no battery limit makes them depend on the SOC (the same
-        run, cheaper; see :class:`_Candidates`). ``False`` steps every sweep afresh.
+        run, cheaper; see :class:`_Candidates`). ``False`` steps every sweep afresh, as
+        every powertrain other than :class:`EECVT` does.
 
     Notes
     -----
@@ -547,8 +548,14 @@ def run_ecms(
         return _sequential(powertrain, tr, s, penalty, acts, soc0)
     if method != "relaxation":
         raise ConfigError(f"method={method!r} must be 'relaxation' or 'sequential'")
-    cands = _Candidates(powertrain, tr, acts, soc0) if reuse_steps else None
+    cands = _Candidates(powertrain, tr, acts, soc0) if _reusable(powertrain, reuse_steps) else None
     return _run_relaxation(powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, cands)
+
+
+def _reusable(powertrain, reuse_steps: bool) -> bool:
+    """Whether :class:`_Candidates` applies: its argument is about :meth:`EECVT.step`
+    itself, so other powertrains (the power splits) step every sweep afresh."""
+    return bool(reuse_steps) and type(powertrain) is EECVT
 
 
 def _run_relaxation(powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, cands):
@@ -680,7 +687,7 @@ def tune_equivalence(
     passes = 0
     trusted = [True]  # whether one-sweep estimates may stand in for exact runs
 
-    reuse = reuse_steps and method != "sequential"
+    reuse = _reusable(powertrain, reuse_steps) and method != "sequential"
     cands = _Candidates(powertrain, tr, acts, soc0) if reuse else None
 
     def exact(factor: float, guess: np.ndarray, vguess: np.ndarray) -> EcmsRun:

@@ -136,14 +136,17 @@ def test_unbalanceable_cycle_raises(pt):
     n = 600
     t = np.arange(n + 1, dtype=float)
     down = DriveCycle("downhill", t, np.full(n + 1, 20.0), np.full(n + 1, -0.06))
-    with pytest.raises(ConvergenceError, match="cannot balance cycle 'downhill'"):
+    with pytest.raises(ConvergenceError, match="cannot balance cycle 'downhill'") as info:
         tune_equivalence(pt, down, max_iter=12)
+    assert info.value.closest_factor is None  # no factor comes close: SOC_d keeps its sign
 
 
 def test_tuning_iteration_bound(pt):
     sl = _slice("udds", 0, 300)
-    with pytest.raises(ConvergenceError, match="max_iter=1"):
+    with pytest.raises(ConvergenceError, match="max_iter=1") as info:
         tune_equivalence(pt, sl, max_iter=1, initial=(1.0, 6.0), tol=1e-9)
+    # The closest factor is reported so that a finer grid can start from it.
+    assert info.value.closest_factor in (1.0, 6.0)
     with pytest.raises(ConfigError):
         tune_equivalence(pt, sl, bounds=(2.0, 1.0))
 
