@@ -136,14 +136,17 @@ def test_unbalanceable_cycle_raises(pt):
     n = 600
     t = np.arange(n + 1, dtype=float)
     down = DriveCycle("downhill", t, np.full(n + 1, 20.0), np.full(n + 1, -0.06))
-    with pytest.raises(ConvergenceError, match="cannot balance cycle 'downhill'"):
+    with pytest.raises(ConvergenceError, match="cannot balance cycle 'downhill'") as info:
         tune_equivalence(pt, down, max_iter=12)
+    assert info.value.closest_factor is None  # no factor comes close: SOC_d keeps its sign
 
 
 def test_tuning_iteration_bound(pt):
     sl = _slice("udds", 0, 300)
-    with pytest.raises(ConvergenceError, match="max_iter=1"):
+    with pytest.raises(ConvergenceError, match="max_iter=1") as info:
         tune_equivalence(pt, sl, max_iter=1, initial=(1.0, 6.0), tol=1e-9)
+    # The closest factor is reported so that a finer grid can start from it.
+    assert info.value.closest_factor in (1.0, 6.0)
     with pytest.raises(ConfigError):
         tune_equivalence(pt, sl, bounds=(2.0, 1.0))
 
@@ -173,3 +176,24 @@ def test_runs_after_a_shortfall_start_from_the_speed_reached():
     rep = replay(pt, sl, fast.actions[:, 0], 0.55)
     np.testing.assert_allclose(rep.soc, fast.soc[:, 0], rtol=0, atol=1e-12)
     np.testing.assert_allclose(rep.fuel_g, fast.fuel_g[:, 0], rtol=1e-12, atol=1e-12)
+
+
+def test_reused_reference_steps_give_the_stepwise_decisions():
+    """Reusing the reference steps (and skipping candidates by the cost bound) changes no
+    decision, fuel or SOC: checked on a Chapter 4 design whose engine is often derated."""
+    from hevgym.design.space import latin_hypercube, vehicle_for_design
+
+    pt = EECVT(vehicle_for_design(latin_hypercube(240, 0)[3]))
+    sl = _slice("udds", 0, 400)
+    s = np.array([2.4, 2.8, 3.3])
+    fast = run_ecms(pt, sl, s)
+    slow = run_ecms(pt, sl, s, reuse_steps=False)
+    seq = run_ecms(pt, sl, s, method="sequential")
+    for other in (slow, seq):
+        np.testing.assert_array_equal(fast.actions, other.actions)
+        np.testing.assert_allclose(fast.soc, other.soc, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fast.fuel_g, other.fuel_g, rtol=1e-12, atol=1e-12)
+    a = tune_equivalence(pt, sl)
+    b = tune_equivalence(pt, sl, reuse_steps=False)
+    assert a.equivalence == b.equivalence
+    np.testing.assert_array_equal(a.run.actions, b.run.actions)
