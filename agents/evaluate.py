@@ -55,6 +55,30 @@ def run_episode(policy, env, seed: int = 0, deterministic: bool = True) -> dict[
     return summary
 
 
+def harness_soc_corrected(summary: dict[str, Any], env) -> dict[str, Any]:
+    """The harness's SOC-corrected economy of an episode (Eq. 3.30 deficit, 3.31 surplus).
+
+    Uses :func:`hevgym.evaluation.soc_corrected_fields` when the harness provides it, so a
+    training-time evaluation ranks exactly as ``hevgym compare`` does; otherwise (an older
+    harness) the env's Eq. 3.30 value. Returns ``mpg_soc_corrected``, ``mpg_eq330`` and,
+    where known, ``soc_correction`` and ``mpg_eq331``.
+    """
+    eq330 = float(summary.get("mpg_soc_corrected_eq330", np.nan))
+    try:
+        from hevgym.evaluation import soc_corrected_fields
+    except ImportError:
+        return {"mpg_soc_corrected": summary_mpg(summary), "mpg_eq330": eq330}
+    base = env.unwrapped
+    row = {k: float(summary[k]) for k in ("distance_m", "fuel_g", "soc_initial", "soc_final")}
+    fields = soc_corrected_fields(row, base.vehicle, base.cycle, float(summary["eta_d_g"]))
+    return {
+        "mpg_soc_corrected": float(fields["mpg_soc_corrected"]),
+        "mpg_eq330": float(fields.get("mpg_eq330", eq330)),
+        "mpg_eq331": float(fields.get("mpg_eq331", np.nan)),
+        "soc_correction": fields.get("soc_correction"),
+    }
+
+
 def _harness_episode(policy, env, seed: int) -> dict[str, Any]:
     """One episode through :func:`hevgym.evaluation.run_episode` when the harness exists."""
     try:
@@ -86,7 +110,9 @@ def evaluate_cycles(
     Keywords in :data:`TRAINING_ONLY_KWARGS` (a randomised initial SOC) are dropped from
     ``env_kwargs``: evaluations start from the vehicle's standard initial SOC.
 
-    Returns one row per cycle with ``cycle``, ``mpg_soc_corrected``, ``fuel_g``,
+    Returns one row per cycle with ``cycle``, ``mpg_soc_corrected`` (the harness's:
+    Eq. 3.30 for a deficit, Eq. 3.31 for a surplus), ``mpg_eq330`` (Eq. 3.30 signed, what the
+    env's return ranks by), ``soc_correction``, ``mpg_eq331``, ``fuel_g`` (raw),
     ``distance_m``, ``soc_final``, ``return`` and ``wall_s``.
     """
     import gymnasium as gym
@@ -102,12 +128,13 @@ def evaluate_cycles(
         env = gym.make(env_id, **kwargs)
         try:
             summary = _harness_episode(policy, env, seed)
+            corrected = harness_soc_corrected(summary, env)
         finally:
             env.close()
         rows.append(
             {
                 "cycle": str(name),
-                "mpg_soc_corrected": summary_mpg(summary),
+                **corrected,
                 "fuel_g": float(summary.get("fuel_g", np.nan)),
                 "distance_m": float(summary.get("distance_m", np.nan)),
                 "soc_final": float(summary.get("soc_final", np.nan)),
