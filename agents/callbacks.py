@@ -24,6 +24,7 @@ HISTORY_FIELDS = (
     "wall_s",
     "cycle",
     "mpg_soc_corrected",
+    "mpg_eq330",
     "pct_of_dp",
     "fuel_g",
     "distance_m",
@@ -117,6 +118,18 @@ def save_model_with_normalizer(model, path: str | Path, replay: bool = False) ->
     os.replace(tmp, path)
 
 
+def update_counts(model) -> dict[str, int]:
+    """Gradient updates a model has made: ``gradient_updates`` and ``actor_updates``.
+
+    SB3's ``_n_updates``: for SAC/TD3 the critic gradient steps, for PPO the epochs over a
+    rollout (each of ``n_steps * n_envs / batch_size`` minibatch steps). Actor updates are
+    those minus the steps held by the warm start's actor hold (off-policy only).
+    """
+    n = int(getattr(model, "_n_updates", 0))
+    held = int(getattr(model, "held_actor_updates", 0))
+    return {"gradient_updates": n, "actor_updates": n - held}
+
+
 def write_json_atomic(path: str | Path, payload: dict[str, Any]) -> None:
     p = Path(path)
     tmp = p.with_name(p.name + ".tmp")
@@ -142,12 +155,14 @@ def build_callbacks(
     progress_total: int | None = None,
     extra: list | None = None,
     eval_at_start: bool = False,
+    actor_hold_steps: int = 0,
 ):
     """The callback list of a training run (SB3 ``CallbackList``) and its eval callback.
 
     Order matters: evaluation first (it may save the best model and decide to stop), then
     the checkpoint (which records the evaluation state so a resume continues it), then the
-    wall-clock budget, the training-episode logger, the progress bar, and ``extra``.
+    wall-clock budget, the training-episode logger, the actor hold (off-policy warm starts),
+    the progress bar, and ``extra``.
     """
     require("stable_baselines3", "rl")
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
@@ -252,6 +267,7 @@ def build_callbacks(
                 "wall_s": clock.elapsed_s(),
                 "cpu_s": clock.cpu_s(),
                 "checkpoint_timesteps": self.num_timesteps,
+                **update_counts(self.model),
                 **self.eval_cb.state(),
             }
             write_json_atomic(checkpoint_path.with_suffix(".json"), state)
@@ -297,9 +313,46 @@ def build_callbacks(
         def _on_training_end(self) -> None:
             self.bar.close()
 
+    class ActorHold(BaseCallback):
+        """Hold an off-policy actor (and SAC's entropy coefficient) for ``actor_hold_steps``.
+
+        SB3 updates critics and actor in one ``train()``; the hold makes the actor's and the
+        entropy coefficient's optimiser steps no-ops while ``num_timesteps`` is below the
+        hold, so only the critics learn. Skipped actor steps are counted in
+        ``model.held_actor_updates`` (saved with the model).
+        """
+
+        def _on_training_start(self) -> None:
+            model = self.model
+            if not hasattr(model, "held_actor_updates"):
+                model.held_actor_updates = 0
+            optimisers = [model.actor.optimizer]
+            if getattr(model, "ent_coef_optimizer", None) is not None:
+                optimisers.append(model.ent_coef_optimizer)
+            for opt in optimisers:
+                self._wrap(opt, count=opt is model.actor.optimizer)
+
+        def _wrap(self, opt, count: bool) -> None:
+            original = opt.step
+            model = self.model
+
+            def step(*args, **kwargs):
+                if model.num_timesteps < actor_hold_steps:
+                    if count:
+                        model.held_actor_updates += 1
+                    return None
+                return original(*args, **kwargs)
+
+            opt.step = step
+
+        def _on_step(self) -> bool:
+            return True
+
     eval_cb = HarnessEvalCallback()
     ckpt_cb = ResumableCheckpoint(eval_cb)
     items = [eval_cb, ckpt_cb, WallClockBudget(), EpisodeLogger()]
+    if actor_hold_steps > 0:
+        items.append(ActorHold())
     if progress_total:
         items.append(TqdmProgress())
     items.extend(extra or [])

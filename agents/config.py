@@ -115,6 +115,14 @@ class AgentConfig:
         Keyword arguments for ``gymnasium.make`` (e.g. ``vehicle``, ``preview_s``).
     warm_start : agents.warmstart.WarmStartConfig
         Imitation of a reference controller before RL (off unless ``teacher`` is set).
+    surplus_credit : float or None
+        Train on the env's reward with a charge above the initial SOC priced at this
+        fraction of ``eta_d`` (:func:`agents.factories.surplus_credit_wrapper`, which says
+        why); ``None`` trains on the env's reward as it is.
+    action_layer : dict or None
+        ``{"kind": "aecms_equivalence", "log_range": r}``: the agent acts on adaptive
+        ECMS's equivalence factor through :mod:`agents.ecms_layer` instead of on the env's
+        action directly; ``None`` (default) acts directly.
     """
 
     algo: str
@@ -128,6 +136,8 @@ class AgentConfig:
     checkpoint_freq: int = 10_000
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     warm_start: WarmStartConfig = field(default_factory=WarmStartConfig)
+    surplus_credit: float | None = None
+    action_layer: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
@@ -136,6 +146,17 @@ class AgentConfig:
         check_range("checkpoint_freq", self.checkpoint_freq, 1, None)
         if self.init_action is not None:
             check_range("init_action", self.init_action, -1.0, 1.0)
+        if self.surplus_credit is not None:
+            check_range("surplus_credit", self.surplus_credit, 0.0, 1.0)
+        if self.action_layer is not None:
+            from agents.ecms_layer import check_spec
+
+            check_spec(self.action_layer)
+            if self.warm_start.teacher is not None:
+                raise ConfigError(
+                    "action_layer and warm_start.teacher exclude each other: the layer's "
+                    "zero action already is adaptive ECMS, and a teacher labels env actions"
+                )
         for name in ("hyperparams", "policy_kwargs", "env_kwargs"):
             if not isinstance(getattr(self, name), dict):
                 raise ConfigError(f"{name} must be a mapping")

@@ -24,10 +24,13 @@ REPLAY_SUFFIX = ".replay_buffer.pkl"
 
 
 def resolve_cycle(spec: str):
-    """Return a shipped cycle's name, or the :class:`~hevgym.cycles.DriveCycle` of a CSV path."""
+    """A shipped cycle's name, or the :class:`~hevgym.cycles.DriveCycle` of a CSV path or of
+    a ``"synthetic:SEED[:DURATION_S]"`` spec (:func:`synthetic_cycle`)."""
     from hevgym import cycles
 
     text = str(spec)
+    if text.lower().startswith("synthetic:"):
+        return synthetic_cycle(text)
     if text.lower().endswith(".csv") or Path(text).is_file():
         return cycles.DriveCycle.from_csv(text)
     if text.lower() not in cycles.available():
@@ -35,6 +38,30 @@ def resolve_cycle(spec: str):
             f"cycle={text!r} is neither a shipped cycle {list(cycles.available())} nor a CSV file"
         )
     return text.lower()
+
+
+def synthetic_cycle(spec: str):
+    """``"synthetic:SEED"`` or ``"synthetic:SEED:DURATION_S"``: a seeded Markov cycle.
+
+    :func:`hevgym.cycles.synthesize` with ``numpy.random.default_rng(SEED)`` (duration
+    1000 s by default, the length ``EECVT-Random-v0`` trains on): validation cycles for a
+    generalist that are neither the held-out cycles nor any training episode.
+    """
+    import numpy as np
+
+    from hevgym import cycles
+
+    parts = spec.split(":")
+    try:
+        seed = int(parts[1])
+        duration = float(parts[2]) if len(parts) > 2 else 1000.0
+    except (IndexError, ValueError):
+        raise ConfigError(
+            f"cycle={spec!r}: expected 'synthetic:SEED' or 'synthetic:SEED:DURATION_S'"
+        ) from None
+    if len(parts) > 3:
+        raise ConfigError(f"cycle={spec!r}: expected 'synthetic:SEED[:DURATION_S]'")
+    return cycles.synthesize(duration, np.random.default_rng(seed), name=f"synthetic_s{seed}")
 
 
 def env_kwargs_for(
@@ -51,13 +78,88 @@ def env_kwargs_for(
     return kwargs
 
 
-def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, monitor: bool = True):
-    """One environment (``hevgym`` imported first so the ids are registered)."""
+def surplus_credit_wrapper(env, fraction: float):
+    """Price a charge *above* the episode's initial SOC at ``fraction`` of ``eta_d``.
+
+    The env's ``equivalent_fuel`` reward prices every SOC change at ``eta_d``, the fuel of
+    charging parked at the engine's best point (Eq. 3.30 with the signed SOC change), so a
+    return credits a final surplus at ``eta_d``. The harness corrects a surplus with
+    Eq. 3.31 instead (EV distance), which is worth less: linearised,
+    ``credit = eta_r F/d`` per unit SOC (UDDS: 43,761 m x 0.0334 g/m = 1,460 g, i.e. 0.70
+    ``eta_d``; 0.52 on US06 to 0.78 on HWFET). A policy trained on the env's reward is
+    therefore paid for charging while driving whenever that costs less than ``eta_d``, and
+    SAC found exactly that (the battery charged to the SOC ceiling). This wrapper replaces
+    ``reward_soc`` by the potential difference ``phi(SOC_k+1) - phi(SOC_k)`` with
+    ``phi(x) = eta_d (x - SOC_0)`` below the initial SOC and ``fraction eta_d (x - SOC_0)``
+    above it. The return then telescopes to ``-fuel + phi(SOC_N)``: minus the fuel corrected
+    as the harness does, to first order. The episode's initial SOC is read from the env
+    (the reward is a training signal; the policy still sees only the observation).
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        An :class:`~hevgym.envs.eecvt_env.EECVTEnv` with ``reward="equivalent_fuel"``.
+    fraction : float
+        Surplus price as a fraction of ``eta_d``, in [0, 1].
+    """
+    import gymnasium as gym
+
+    from hevgym.errors import check_range
+
+    check_range("surplus_credit", fraction, 0.0, 1.0)
+    base = env.unwrapped
+    if getattr(base.config, "reward", "equivalent_fuel") != "equivalent_fuel":
+        raise ConfigError(
+            f"surplus_credit needs reward='equivalent_fuel', the env has {base.config.reward!r}"
+        )
+
+    class SurplusCredit(gym.Wrapper):
+        def _phi(self, soc: float) -> float:
+            d = soc - self._soc0
+            return base.eta_d_g * d * (fraction if d > 0 else 1.0)
+
+        def reset(self, **kwargs):
+            obs, info = self.env.reset(**kwargs)
+            self._soc0 = float(base.soc_initial)
+            self._soc = float(base.soc)
+            return obs, info
+
+        def step(self, action):
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            soc1 = float(info["soc"])
+            shaped = self._phi(soc1) - self._phi(self._soc)
+            reward = float(reward) - float(info["reward_soc"]) + shaped
+            info["reward_soc_env"] = info["reward_soc"]
+            info["reward_soc"] = shaped
+            self._soc = soc1
+            return obs, reward, terminated, truncated, info
+
+    return SurplusCredit(env)
+
+
+def make_env(
+    env_id: str,
+    env_kwargs: dict[str, Any] | None = None,
+    monitor: bool = True,
+    surplus_credit: float | None = None,
+    action_layer: dict[str, Any] | None = None,
+):
+    """One environment (``hevgym`` imported first so the ids are registered).
+
+    ``surplus_credit`` wraps it in :func:`surplus_credit_wrapper` (``None``: the env's
+    reward); ``action_layer`` puts :mod:`agents.ecms_layer` between the agent and the env.
+    """
     import gymnasium as gym
 
     import hevgym  # noqa: F401  (registers the ids)
 
     env = gym.make(env_id, **(env_kwargs or {}))
+    if surplus_credit is not None:
+        env = surplus_credit_wrapper(env, surplus_credit)
+    if action_layer:
+        from agents.ecms_layer import equivalence_action_wrapper
+
+        env = equivalence_action_wrapper(env, action_layer)
     if monitor:
         from stable_baselines3.common.monitor import Monitor
 
@@ -66,11 +168,19 @@ def make_env(env_id: str, env_kwargs: dict[str, Any] | None = None, monitor: boo
 
 
 def env_fns(
-    env_id: str, n_envs: int, env_kwargs: dict[str, Any] | None = None
+    env_id: str,
+    n_envs: int,
+    env_kwargs: dict[str, Any] | None = None,
+    surplus_credit: float | None = None,
+    action_layer: dict[str, Any] | None = None,
 ) -> list[Callable[[], Any]]:
     """``n_envs`` thunks building the environment (for ``DummyVecEnv``)."""
     kwargs = dict(env_kwargs or {})
-    return [lambda: make_env(env_id, kwargs) for _ in range(n_envs)]
+
+    def thunk():
+        return make_env(env_id, kwargs, surplus_credit=surplus_credit, action_layer=action_layer)
+
+    return [thunk for _ in range(n_envs)]
 
 
 def make_vec_env(
@@ -82,6 +192,8 @@ def make_vec_env(
     gamma: float = 0.99,
     normalizer_path: str | Path | None = None,
     training: bool = True,
+    surplus_credit: float | None = None,
+    action_layer: dict[str, Any] | None = None,
 ):
     """A seeded ``DummyVecEnv`` of ``n_envs`` envs, wrapped in ``VecNormalize``.
 
@@ -102,11 +214,16 @@ def make_vec_env(
         Load saved statistics instead of starting fresh (resume).
     training : bool
         Whether the statistics keep updating.
+    surplus_credit : float, optional
+        Reward with a surplus priced at this fraction of ``eta_d``
+        (:func:`surplus_credit_wrapper`); ``None`` keeps the env's reward.
+    action_layer : dict, optional
+        The agent acts through :mod:`agents.ecms_layer` (``None``: on the env's action).
     """
     require("stable_baselines3", "rl")
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    venv = DummyVecEnv(env_fns(env_id, n_envs, env_kwargs))
+    venv = DummyVecEnv(env_fns(env_id, n_envs, env_kwargs, surplus_credit, action_layer))
     if seed is not None:
         venv.seed(int(seed))
     if normalizer_path is not None:

@@ -71,11 +71,21 @@ class AgentPolicy:
     """
 
     def __init__(self, model, normalizer: ObsNormalizer | None = None, card=None) -> None:
+        from agents.ecms_layer import build_layer
+
         self.model = model
         self.normalizer = normalizer
         self.card = dict(card or {})
         self.observation_space = model.observation_space
-        self.action_space = model.action_space
+        # a model trained through agents.ecms_layer acts on the equivalence factor; the
+        # layer (rebuilt from the spec saved with the model) turns that into env actions
+        self.layer = build_layer(getattr(model, "action_layer", None))
+        if self.layer is None:
+            self.action_space = model.action_space
+        else:
+            import gymnasium as gym
+
+            self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
 
     def predict(
         self,
@@ -85,16 +95,20 @@ class AgentPolicy:
         deterministic: bool = True,
     ) -> tuple[np.ndarray, Any]:
         """Action for ``observation`` (single or batched), as ``BaseAlgorithm.predict``."""
-        obs = np.asarray(observation, dtype=np.float32)
-        if self.normalizer is not None:
-            obs = self.normalizer(obs)
-        return self.model.predict(
+        raw = np.asarray(observation, dtype=np.float32)
+        obs = self.normalizer(raw) if self.normalizer is not None else raw
+        action, state = self.model.predict(
             obs, state=state, episode_start=episode_start, deterministic=deterministic
         )
+        if self.layer is not None:
+            shape = np.shape(action)
+            action = self.layer(raw.reshape(-1, raw.shape[-1]), action).reshape(shape)
+        return action, state
 
     def __repr__(self) -> str:
         name = type(self.model).__name__
-        return f"AgentPolicy({name}, normalised={self.normalizer is not None})"
+        layer = "" if self.layer is None else ", action_layer=aecms_equivalence"
+        return f"AgentPolicy({name}, normalised={self.normalizer is not None}{layer})"
 
 
 def algo_class(name: str):

@@ -46,6 +46,20 @@ def _checkpoint(run_dir, which: str) -> tuple[Path, int, float]:
     return run_dir.checkpoint, int(state["timesteps"]), float(state["wall_s"])
 
 
+def saved_update_counts(model_path: str | Path) -> dict[str, int]:
+    """``gradient_updates`` / ``actor_updates`` of a saved SB3 model (from its JSON data).
+
+    Read from the zip's ``data`` entry, which SB3 writes as JSON: nothing is unpickled.
+    """
+    import zipfile
+
+    with zipfile.ZipFile(model_path) as zf:
+        data = json.loads(zf.read("data"))
+    n = int(data.get("_n_updates", 0))
+    held = int(data.get("held_actor_updates", 0))
+    return {"gradient_updates": n, "actor_updates": n - held}
+
+
 def ship(
     run: str | Path,
     name: str,
@@ -82,11 +96,17 @@ def ship(
     warm = run_dir.root / "warm_start.json"
     warm_stats = json.loads(warm.read_text()) if warm.is_file() else None
     ws = spec.config.warm_start
+    updates = saved_update_counts(model_path)
+    what = (
+        f"{timesteps} {spec.algo.upper()} env steps on the env's reward with "
+        f"{updates['gradient_updates']} gradient updates"
+        + (f" ({updates['actor_updates']} of the actor)" if spec.algo != "ppo" else "")
+    )
     training = (
         f"imitation of {ws.teacher} ({ws.episodes} teacher-labelled episodes, "
-        f"agents.warmstart), then {timesteps} {spec.algo.upper()} steps on the env's reward"
+        f"agents.warmstart), then {what}"
         if ws.teacher
-        else f"{timesteps} {spec.algo.upper()} steps on the env's reward from scratch"
+        else f"{what} from scratch"
     )
     card = {
         "name": name,
@@ -96,6 +116,7 @@ def ship(
         "env_kwargs": spec.config.env_kwargs,
         "seed": spec.seed,
         "timesteps": timesteps,
+        **updates,
         "wall_s": wall_s,
         "training": training,
         "warm_start": warm_stats,

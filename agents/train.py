@@ -229,7 +229,13 @@ def run(
     require("stable_baselines3", "rl")
     import torch
 
-    from agents.callbacks import RunClock, build_callbacks, truncate_history, write_json_atomic
+    from agents.callbacks import (
+        RunClock,
+        build_callbacks,
+        truncate_history,
+        update_counts,
+        write_json_atomic,
+    )
     from agents.factories import env_kwargs_for, make_vec_env, normalizer_path_for, replay_path_for
     from agents.policy import algo_class
 
@@ -240,6 +246,10 @@ def run(
     check_hyperparams(config, cls)
     gamma = float(config.hyperparams.get("gamma", 0.99))
     env_kwargs = env_kwargs_for(spec.cycles, config.env_kwargs)
+    layer_spec = None
+    if config.action_layer:  # saved with the model (an SB3 attribute) so loading rebuilds it
+        base_kwargs = {k: v for k, v in config.env_kwargs.items() if k not in ("soc_init",)}
+        layer_spec = {**config.action_layer, "env_id": spec.env_id, "env_kwargs": base_kwargs}
 
     resuming = resume and run_dir.checkpoint.is_file() and run_dir.checkpoint_state.is_file()
     if resume and run_dir.config_json.is_file():
@@ -263,6 +273,8 @@ def run(
             config.n_envs,
             seed=spec.seed + int(state["timesteps"]),
             env_kwargs=env_kwargs,
+            surplus_credit=config.surplus_credit,
+            action_layer=layer_spec,
             normalizer_path=norm_path if norm_path.is_file() else None,
         )
         model = cls.load(
@@ -284,6 +296,8 @@ def run(
             config.n_envs,
             seed=spec.seed,
             env_kwargs=env_kwargs,
+            surplus_credit=config.surplus_credit,
+            action_layer=layer_spec,
             normalize=config.normalize,
             gamma=gamma,
         )
@@ -299,12 +313,16 @@ def run(
         )
         if config.init_action is not None:
             apply_init_action(model, spec.algo, config.init_action)
+        if layer_spec is not None:
+            model.action_layer = layer_spec
         clock = RunClock(0.0)
         if config.warm_start.teacher is not None:
             from agents.callbacks import write_json_atomic as _write
             from agents.warmstart import collect, warm_start
 
-            data = collect(spec.env_id, env_kwargs, config.warm_start, spec.seed)
+            data = collect(
+                spec.env_id, env_kwargs, config.warm_start, spec.seed, config.surplus_credit
+            )
             stats = warm_start(model, venv, spec.algo, data, config.warm_start)
             stats["wall_s"] = clock.elapsed_s()
             _write(run_dir.root / "warm_start.json", stats)
@@ -324,7 +342,9 @@ def run(
         max_wall_s=spec.max_wall_s,
         progress_total=spec.timesteps if progress else None,
         extra=callbacks,
-        eval_at_start=not resuming and config.warm_start.teacher is not None,
+        eval_at_start=not resuming
+        and (config.warm_start.teacher is not None or config.action_layer is not None),
+        actor_hold_steps=config.warm_start.actor_hold_steps if spec.algo in OFF_POLICY else 0,
     )
     remaining = spec.timesteps - model.num_timesteps
     if remaining > 0:
@@ -356,6 +376,7 @@ def run(
         "cycles": spec.cycles,
         "eval_cycles": spec.eval_cycles,
         "timesteps": int(model.num_timesteps),
+        **update_counts(model),
         "seed": spec.seed,
         "wall_s": clock.elapsed_s(),
         "cpu_s": clock.cpu_s(),

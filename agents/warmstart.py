@@ -52,6 +52,19 @@ class WarmStartConfig:
     batch_size : int
     critic_steps : int
         SAC/TD3: gradient steps pre-training the critics on the teacher's transitions.
+    log_std : float or None
+        SAC: the cloned actor's log standard deviation (before the tanh squash), made
+        state-independent at this value. Imitation fits only the mean; SB3's untrained
+        log-std head gives a standard deviation near 1, so the first SAC rollouts would
+        explore far from the imitated split (``tanh`` of a unit-variance Gaussian spans
+        most of [-1, 1]) and fill the replay buffer with poor transitions. ``None`` keeps
+        SB3's head.
+    actor_hold_steps : int
+        SAC/TD3: environment steps at the start of RL during which only the critics learn
+        (the actor and SAC's entropy coefficient are held). The critics pre-trained on the
+        teacher's transitions know nothing of actions the teacher never took; letting them
+        first learn from the cloned actor's own exploration keeps the first actor updates
+        from following their extrapolation errors. The updates held are counted in the card.
     """
 
     teacher: str | None = None
@@ -61,6 +74,8 @@ class WarmStartConfig:
     learning_rate: float = 1e-3
     batch_size: int = 256
     critic_steps: int = 1000
+    log_std: float | None = None
+    actor_hold_steps: int = 0
 
     def __post_init__(self) -> None:
         if self.teacher is not None and self.teacher not in TEACHERS:
@@ -71,6 +86,9 @@ class WarmStartConfig:
         check_range("warm_start.learning_rate", self.learning_rate, 1e-7, 1.0)
         check_range("warm_start.batch_size", self.batch_size, 1, 1 << 20)
         check_range("warm_start.critic_steps", self.critic_steps, 0, 1 << 24)
+        if self.log_std is not None:
+            check_range("warm_start.log_std", self.log_std, -10.0, 2.0)
+        check_range("warm_start.actor_hold_steps", self.actor_hold_steps, 0, 1 << 40)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> WarmStartConfig:
@@ -97,8 +115,13 @@ def collect(
     env_kwargs: dict[str, Any],
     ws: WarmStartConfig,
     seed: int,
+    surplus_credit: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """Teacher-labelled transitions: obs, action (label), reward, next_obs, done, episode."""
+    """Teacher-labelled transitions: obs, action (label), reward, next_obs, done, episode.
+
+    The rewards are the training env's (``surplus_credit`` as in
+    :func:`agents.factories.make_env`), so the critics pre-train on the reward RL optimises.
+    """
     from agents.factories import make_env
 
     rng = np.random.default_rng(seed)
@@ -106,9 +129,9 @@ def collect(
     data: dict[str, list] = {k: [] for k in keys}
     summaries = []
     for ep in range(ws.episodes):
-        env = make_env(env_id, env_kwargs, monitor=False)
+        env = make_env(env_id, env_kwargs, monitor=False, surplus_credit=surplus_credit)
         obs, _ = env.reset(seed=seed + 1000 * (ep + 1))
-        teacher = _teacher(ws.teacher, env)
+        teacher = _teacher(ws.teacher, env.unwrapped)
         noise = 0.0 if ep == 0 else ws.noise
         while True:
             label, _ = teacher.predict(obs, deterministic=True)
@@ -143,6 +166,22 @@ def _deterministic_action(model, algo: str, obs_t):
     if algo == "ppo":
         return model.policy.get_distribution(obs_t).distribution.mean
     return model.actor(obs_t, deterministic=True) if algo == "sac" else model.actor(obs_t)
+
+
+def set_sac_log_std(model, log_std: float) -> None:
+    """Make a SAC actor's log std (pre-squash) the constant ``log_std`` in every state.
+
+    The log-std head is a linear layer on the actor's latent features: zero weights and a
+    bias of ``log_std`` give that value everywhere; SAC's own updates then learn it.
+    """
+    import torch
+
+    layer = model.actor.log_std
+    if not isinstance(layer, torch.nn.Linear):  # gSDE actors keep a parameter instead
+        raise ConfigError("warm_start.log_std needs SAC without gSDE (use_sde=False)")
+    with torch.no_grad():
+        layer.weight.zero_()
+        layer.bias.fill_(float(log_std))
 
 
 def warm_start(model, venv, algo: str, data: dict[str, np.ndarray], ws: WarmStartConfig):
@@ -204,6 +243,9 @@ def warm_start(model, venv, algo: str, data: dict[str, np.ndarray], ws: WarmStar
         "bc_action_mse": bc_mse,
         "final_loss": losses[-1],
     }
+    if algo == "sac" and ws.log_std is not None:
+        set_sac_log_std(model, ws.log_std)
+        stats["log_std"] = float(ws.log_std)
     if algo != "ppo":
         if algo == "td3":
             model.actor_target.load_state_dict(model.actor.state_dict())
@@ -220,12 +262,23 @@ def warm_start(model, venv, algo: str, data: dict[str, np.ndarray], ws: WarmStar
             )
         if ws.critic_steps:
             actor_state = {k: v.clone() for k, v in model.actor.state_dict().items()}
+            ent = getattr(model, "log_ent_coef", None)
+            ent_state = ent.detach().clone() if ent is not None else None
             from stable_baselines3.common.logger import configure
 
             model.set_logger(configure(None, []))  # train() logs; nowhere, here
             model.train(gradient_steps=ws.critic_steps, batch_size=ws.batch_size)
             model._custom_logger = False  # learn() then sets up the run's own logger
+            # train() also moved the actor and the entropy coefficient: undo both, and
+            # forget their optimiser moments, so RL starts from the clone as fitted
             model.actor.load_state_dict(actor_state)
+            model.actor.optimizer.state.clear()
+            if ent_state is not None:
+                with torch.no_grad():
+                    ent.copy_(ent_state)
+                model.ent_coef_optimizer.state.clear()
+            model._n_updates = 0  # the card counts RL updates only
+            stats["critic_pretrain_updates"] = int(ws.critic_steps)
             if algo == "td3":
                 model.actor_target.load_state_dict(actor_state)
         stats["replay_prefill"] = int(n)
