@@ -156,6 +156,7 @@ def build_callbacks(
     extra: list | None = None,
     eval_at_start: bool = False,
     actor_hold_steps: int = 0,
+    actor_lr_scale: float = 1.0,
 ):
     """The callback list of a training run (SB3 ``CallbackList``) and its eval callback.
 
@@ -314,34 +315,42 @@ def build_callbacks(
             self.bar.close()
 
     class ActorHold(BaseCallback):
-        """Hold an off-policy actor (and SAC's entropy coefficient) for ``actor_hold_steps``.
+        """Hold an off-policy actor (and SAC's entropy coefficient) for ``actor_hold_steps``,
+        then step the actor at ``actor_lr_scale`` times the critics' learning rate.
 
-        SB3 updates critics and actor in one ``train()``; the hold makes the actor's and the
-        entropy coefficient's optimiser steps no-ops while ``num_timesteps`` is below the
-        hold, so only the critics learn. Skipped actor steps are counted in
-        ``model.held_actor_updates`` (saved with the model).
+        SB3 updates critics and actor in one ``train()`` with one learning rate; the hold
+        makes the actor's and the entropy coefficient's optimiser steps no-ops while
+        ``num_timesteps`` is below the hold, so only the critics learn. Skipped actor steps
+        are counted in ``model.held_actor_updates`` (saved with the model).
         """
 
         def _on_training_start(self) -> None:
             model = self.model
             if not hasattr(model, "held_actor_updates"):
                 model.held_actor_updates = 0
-            optimisers = [model.actor.optimizer]
+            self._wrap(model.actor.optimizer, actor=True)
             if getattr(model, "ent_coef_optimizer", None) is not None:
-                optimisers.append(model.ent_coef_optimizer)
-            for opt in optimisers:
-                self._wrap(opt, count=opt is model.actor.optimizer)
+                self._wrap(model.ent_coef_optimizer, actor=False)
 
-        def _wrap(self, opt, count: bool) -> None:
+        def _wrap(self, opt, actor: bool) -> None:
             original = opt.step
             model = self.model
 
             def step(*args, **kwargs):
                 if model.num_timesteps < actor_hold_steps:
-                    if count:
+                    if actor:
                         model.held_actor_updates += 1
                     return None
-                return original(*args, **kwargs)
+                if not actor or actor_lr_scale == 1.0:
+                    return original(*args, **kwargs)
+                rates = [g["lr"] for g in opt.param_groups]
+                for g in opt.param_groups:
+                    g["lr"] = g["lr"] * actor_lr_scale
+                try:
+                    return original(*args, **kwargs)
+                finally:
+                    for g, lr in zip(opt.param_groups, rates, strict=True):
+                        g["lr"] = lr
 
             opt.step = step
 
@@ -351,7 +360,7 @@ def build_callbacks(
     eval_cb = HarnessEvalCallback()
     ckpt_cb = ResumableCheckpoint(eval_cb)
     items = [eval_cb, ckpt_cb, WallClockBudget(), EpisodeLogger()]
-    if actor_hold_steps > 0:
+    if actor_hold_steps > 0 or actor_lr_scale != 1.0:
         items.append(ActorHold())
     if progress_total:
         items.append(TqdmProgress())

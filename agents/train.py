@@ -345,6 +345,7 @@ def run(
         eval_at_start=not resuming
         and (config.warm_start.teacher is not None or config.action_layer is not None),
         actor_hold_steps=config.warm_start.actor_hold_steps if spec.algo in OFF_POLICY else 0,
+        actor_lr_scale=config.warm_start.actor_lr_scale if spec.algo in OFF_POLICY else 1.0,
     )
     remaining = spec.timesteps - model.num_timesteps
     if remaining > 0:

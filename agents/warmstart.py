@@ -65,6 +65,9 @@ class WarmStartConfig:
         teacher's transitions know nothing of actions the teacher never took; letting them
         first learn from the cloned actor's own exploration keeps the first actor updates
         from following their extrapolation errors. The updates held are counted in the card.
+    actor_lr_scale : float
+        SAC/TD3: the actor's learning rate as a fraction of the critics' after the hold
+        (SB3 has one rate for both): a slower actor stays where its critics are accurate.
     """
 
     teacher: str | None = None
@@ -76,6 +79,7 @@ class WarmStartConfig:
     critic_steps: int = 1000
     log_std: float | None = None
     actor_hold_steps: int = 0
+    actor_lr_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.teacher is not None and self.teacher not in TEACHERS:
@@ -89,6 +93,7 @@ class WarmStartConfig:
         if self.log_std is not None:
             check_range("warm_start.log_std", self.log_std, -10.0, 2.0)
         check_range("warm_start.actor_hold_steps", self.actor_hold_steps, 0, 1 << 40)
+        check_range("warm_start.actor_lr_scale", self.actor_lr_scale, 1e-6, 1.0)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> WarmStartConfig:

@@ -189,3 +189,37 @@ def test_synthetic_cycle_specs_are_seeded_and_checked():
     assert not np.array_equal(a.speed_mps, resolve_cycle("synthetic:8:300").speed_mps)
     with pytest.raises(ConfigError, match="synthetic"):
         resolve_cycle("synthetic:x")
+
+
+def test_actor_lr_scale_slows_the_actor_not_the_critics(tmp_path, short_cycle_csv, make_spec):
+    import torch
+
+    import agents
+    from agents.train import run
+
+    moved = {}
+    for scale in (1.0, 1e-3):
+        over = {
+            "warm_start.teacher": "rule",
+            "warm_start.episodes": 1,
+            "warm_start.epochs": 5,
+            "warm_start.critic_steps": 0,
+            "warm_start.actor_lr_scale": scale,
+            "hyperparams.learning_starts": 0,
+            "eval.freq": 100_000,  # only the 0-step evaluation: best_model is the warm start
+        }
+        out = tmp_path / f"s{scale}"
+        spec = make_spec("sac", out, short_cycle_csv, 200, **over)
+        run(spec)
+        first = agents.load(out / "best_model.zip").model  # the 0-step evaluation's model
+        last = agents.load(out / "model.zip").model
+
+        def delta(a, b):
+            return max(
+                float(torch.max(torch.abs(p - q)).detach())
+                for p, q in zip(a.parameters(), b.parameters(), strict=True)
+            )
+
+        moved[scale] = (delta(first.actor, last.actor), delta(first.critic, last.critic))
+    assert moved[1e-3][0] < 0.05 * moved[1.0][0]  # the actor barely moved
+    assert moved[1e-3][1] > 0.2 * moved[1.0][1]  # the critics learnt as before
