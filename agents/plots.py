@@ -48,7 +48,7 @@ def plot_learning_curves(
             ax.axhline(value, ls="--", lw=1, color=f"C{j + 5}", label=ref)
         ax.set_title(cycle)
         ax.set_xlabel("environment steps")
-        ax.set_ylabel("SOC-corrected MPG (Eq. 3.30)")
+        ax.set_ylabel("SOC-corrected MPG")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(title)

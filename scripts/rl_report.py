@@ -67,6 +67,12 @@ def main(argv=None) -> int:
                     for k in (
                         "cycle",
                         "mpg_soc_corrected",
+                        "soc_correction",
+                        "mpg_eq330",
+                        "mpg_eq331",
+                        "fuel_g",
+                        "distance_m",
+                        "soc_initial",
                         "soc_final",
                         "pct_of_dp",
                         "pct_of_ecms",

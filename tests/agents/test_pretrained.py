@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 
 import pytest
 
@@ -39,6 +40,24 @@ def test_pretrained_policy_loads_and_reproduces_its_card(path):
     assert math.isfinite(row["mpg_soc_corrected"])
     assert row["mpg_soc_corrected"] == pytest.approx(recorded["mpg_soc_corrected"], rel=1e-6)
     assert row["soc_final"] == pytest.approx(recorded["soc_final"], abs=1e-6)
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_card_counts_the_updates_the_shipped_model_made(path):
+    """The card's env steps and gradient updates are the saved model's own counters."""
+    from agents.ship import saved_update_counts
+
+    card = json.loads(path.with_suffix(".json").read_text())
+    if "gradient_updates" not in card:
+        pytest.skip("card written before update counts were recorded")
+    saved = saved_update_counts(path)
+    assert card["gradient_updates"] == saved["gradient_updates"]
+    assert card["actor_updates"] == saved["actor_updates"]
+    with zipfile.ZipFile(path) as zf:
+        data = json.loads(zf.read("data"))
+    assert card["timesteps"] == data["num_timesteps"]
+    if card["algo"] == "sac":  # an SAC agent is one SAC has trained, not only a clone
+        assert card["timesteps"] > 0 and card["actor_updates"] > 0
 
 
 def test_pretrained_helper_names_what_is_shipped():
