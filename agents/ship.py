@@ -97,8 +97,20 @@ def ship(
     warm_stats = json.loads(warm.read_text()) if warm.is_file() else None
     ws = spec.config.warm_start
     updates = saved_update_counts(model_path)
+    reward = (
+        "the env's reward"
+        if spec.config.surplus_credit is None
+        else f"the env's reward with a surplus priced at {spec.config.surplus_credit:g} eta_d "
+        "(agents.factories.surplus_credit_wrapper)"
+    )
+    layer = (
+        " through the adaptive-ECMS layer (agents.ecms_layer: the action scales A-ECMS's "
+        "equivalence factor)"
+        if spec.config.action_layer
+        else ""
+    )
     what = (
-        f"{timesteps} {spec.algo.upper()} env steps on the env's reward with "
+        f"{timesteps} {spec.algo.upper()} env steps on {reward}{layer} with "
         f"{updates['gradient_updates']} gradient updates"
         + (f" ({updates['actor_updates']} of the actor)" if spec.algo != "ppo" else "")
     )
