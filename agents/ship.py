@@ -118,6 +118,8 @@ def ship(
         f"imitation of {ws.teacher} ({ws.episodes} teacher-labelled episodes, "
         f"agents.warmstart), then {what}"
         if ws.teacher
+        else f"{what}, starting at adaptive ECMS (the layer's zero action)"
+        if spec.config.action_layer
         else f"{what} from scratch"
     )
     card = {
