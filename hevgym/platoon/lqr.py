@@ -27,13 +27,12 @@ so the roughly 450 N of a 2 % grade would open errors of 1.5 km, whereas in kN t
 design gives 316 N/m and errors of about 1 m, as in Fig. 5.7.
 
 Because A(t) depends on time only through ``v_ref`` (a scalar per vehicle), the time-varying
-gains are tabulated over a grid of reference speeds (scipy's CARE on every 2x2 block) and
-interpolated: gain scheduling on ``v_ref``, exact at the grid points.
+gains are tabulated over a grid of reference speeds and interpolated: gain scheduling on
+``v_ref``, exact at the grid points. Every 2x2 block's CARE has a closed-form solution
+(:func:`block_gains`, equal to scipy's solver to rounding), so tables cost nothing.
 """
 
 from __future__ import annotations
-
-import functools
 
 import numpy as np
 import scipy.linalg
@@ -96,20 +95,48 @@ def linearise(platoon: Platoon, v_ref: ArrayLike) -> tuple[np.ndarray, np.ndarra
     return jac_x, jac_u, a_prime
 
 
-@functools.lru_cache(maxsize=4096)
-def _block_gain_table(
-    mass_kg: float, unit_aero: float, q_d: float, q_v: float, r_kn2: float
+def block_gains(
+    mass_kg: ArrayLike,
+    unit_aero: ArrayLike,
+    q_d: ArrayLike,
+    q_v: ArrayLike,
+    r_kn2: ArrayLike,
+    v_ref: ArrayLike,
 ) -> np.ndarray:
-    """Gains [N/m, N/(m/s)] of one vehicle's 2x2 block on SPEED_GRID_MPS (scipy CARE)."""
-    out = np.empty((SPEED_GRID_MPS.size, 2))
+    """Closed-form CARE gains of one vehicle's 2x2 error block, (..., 2) [N/m, N/(m/s)].
+
+    Block (Eq. 5.28): ``A = [[0, -1], [0, -a]]`` with ``a = rho C_d A v_ref / m`` (``unit_aero`` = rho C_d A / 2),
+    ``B = [0, b]^T`` with ``b = 1000 / m`` (input in kN), ``Q = diag(q_d, q_v)``,
+    ``R = r``. With ``y_1 = -e_d`` the block is ``y_1' = y_2, y_2' = -a y_2 + b u``, whose
+    Riccati equation ``A^T P + P A - P B B^T P / r + Q = 0`` solves element by element:
+    ``p_12 = sqrt(q_d r) / b`` and
+    ``b p_22 / r = (-a + sqrt(a^2 + b^2 (2 p_12 + q_v) / r)) / b`` (the roots that make P
+    positive definite, i.e. the stabilising solution scipy's solver returns). Hence
+    ``K = [-sqrt(q_d / r), (-a + sqrt(a^2 + b^2 (2 p_12 + q_v) / r)) / b]`` kN per unit
+    error. Checked against ``scipy.linalg.solve_continuous_are`` in the tests; being
+    closed-form it costs nothing per design, which keeps the optimiser's batched
+    gradients cheap (every design has its own Q and R).
+    """
+    m = np.asarray(mass_kg, dtype=float)
+    b = FORCE_UNIT_N / m
+    a = 2.0 * np.asarray(unit_aero, dtype=float) * np.asarray(v_ref, dtype=float) / m
+    q_d, q_v, r = (np.asarray(z, dtype=float) for z in (q_d, q_v, r_kn2))
+    p12 = np.sqrt(q_d * r) / b
+    k_d = -np.sqrt(q_d / r)
+    k_v = (-a + np.sqrt(a * a + b * b * (2.0 * p12 + q_v) / r)) / b
+    k_d, k_v = np.broadcast_arrays(k_d, k_v)
+    return FORCE_UNIT_N * np.stack([k_d, k_v], axis=-1)
+
+
+def block_gains_scipy(
+    mass_kg: float, unit_aero: float, q_d: float, q_v: float, r_kn2: float, v_ref: float
+) -> np.ndarray:
+    """The same gains from ``scipy.linalg.solve_continuous_are`` (reference for tests)."""
     q = np.diag([q_d, q_v])
-    r = np.array([[r_kn2]])
     b = np.array([[0.0], [FORCE_UNIT_N / mass_kg]])  # input in kN
-    for j, v in enumerate(SPEED_GRID_MPS):
-        a = np.array([[0.0, -1.0], [0.0, -2.0 * unit_aero * v / mass_kg]])
-        p = scipy.linalg.solve_continuous_are(a, b, q, r)
-        out[j] = FORCE_UNIT_N * (b.T @ p / r_kn2)[0]  # K in kN per unit error -> N
-    return out
+    a = np.array([[0.0, -1.0], [0.0, -2.0 * unit_aero * v_ref / mass_kg]])
+    p = scipy.linalg.solve_continuous_are(a, b, q, np.array([[r_kn2]]))
+    return FORCE_UNIT_N * (b.T @ p / r_kn2)[0]
 
 
 def check_x_ct(x_ct: ArrayLike, n: int) -> np.ndarray:
@@ -130,17 +157,12 @@ def gain_tables(platoon: Platoon, x_ct: ArrayLike) -> np.ndarray:
     """
     n = platoon.n
     x = check_x_ct(x_ct, n)
-    m = platoon.equivalent_mass_kg
-    c = unit_aero_n(platoon)
-    flat = x.reshape(-1, 3 * n)
-    out = np.empty((flat.shape[0], n, SPEED_GRID_MPS.size, 2))
-    for b, row in enumerate(flat):
-        for i in range(n):
-            out[b, i] = _block_gain_table(
-                float(m[i]), float(c[i]), float(row[2 * i]), float(row[2 * i + 1]),
-                float(row[2 * n + i]),
-            )  # fmt: skip
-    return out.reshape(*x.shape[:-1], n, SPEED_GRID_MPS.size, 2)
+    m = platoon.equivalent_mass_kg[:, None]
+    c = unit_aero_n(platoon)[:, None]
+    q_d = x[..., 0 : 2 * n : 2, None]
+    q_v = x[..., 1 : 2 * n : 2, None]
+    r = x[..., 2 * n :, None]
+    return block_gains(m, c, q_d, q_v, r, SPEED_GRID_MPS)
 
 
 def full_gain(platoon: Platoon, x_ct: ArrayLike, v_ref: ArrayLike) -> np.ndarray:

@@ -9,6 +9,8 @@ from baselines.lqr import initial_x_ct
 from hevgym.errors import ActionError, ConfigError
 from hevgym.platoon.lqr import (
     FORCE_UNIT_N,
+    block_gains,
+    block_gains_scipy,
     full_gain,
     gain_tables,
     interpolate_gains,
@@ -72,6 +74,17 @@ def test_block_gains_equal_the_full_riccati_solution():
     jx, ju, a_prime = linearise(p, v)
     eig = np.linalg.eigvals(jx - a_prime - ju @ k_full)
     assert np.all(eig.real < 0)
+
+
+def test_closed_form_block_gains_equal_scipy_care():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        m = rng.uniform(1000.0, 4000.0)
+        c = rng.uniform(0.2, 2.0)
+        q_d, q_v, r = 10.0 ** rng.uniform(-1.0, 3.0, size=3)
+        v = rng.uniform(0.0, 50.0)
+        ref = block_gains_scipy(m, c, q_d, q_v, r, v)
+        assert block_gains(m, c, q_d, q_v, r, v) == pytest.approx(ref, rel=1e-7, abs=1e-9)
 
 
 def test_initial_design_gain_in_kn_units():
