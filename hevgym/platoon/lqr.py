@@ -105,17 +105,16 @@ def block_gains(
 ) -> np.ndarray:
     """Closed-form CARE gains of one vehicle's 2x2 error block, (..., 2) [N/m, N/(m/s)].
 
-    Block (Eq. 5.28): ``A = [[0, -1], [0, -a]]`` with ``a = rho C_d A v_ref / m`` (``unit_aero`` = rho C_d A / 2),
-    ``B = [0, b]^T`` with ``b = 1000 / m`` (input in kN), ``Q = diag(q_d, q_v)``,
-    ``R = r``. With ``y_1 = -e_d`` the block is ``y_1' = y_2, y_2' = -a y_2 + b u``, whose
-    Riccati equation ``A^T P + P A - P B B^T P / r + Q = 0`` solves element by element:
-    ``p_12 = sqrt(q_d r) / b`` and
-    ``b p_22 / r = (-a + sqrt(a^2 + b^2 (2 p_12 + q_v) / r)) / b`` (the roots that make P
-    positive definite, i.e. the stabilising solution scipy's solver returns). Hence
+    Block (Eq. 5.28): ``A = [[0, -1], [0, -a]]``, ``a = rho C_d A v_ref / m``
+    (``unit_aero`` is rho C_d A / 2); ``B = [0, b]^T``, ``b = 1000 / m`` (input in kN);
+    ``Q = diag(q_d, q_v)``, ``R = r``. With ``y_1 = -e_d`` the block reads
+    ``y_1' = y_2``, ``y_2' = -a y_2 + b u``, and its Riccati equation
+    ``A^T P + P A - P B B^T P / r + Q = 0`` solves element by element:
+    ``p_12 = sqrt(q_d r) / b``, ``b p_22 / r = (-a + sqrt(a^2 + b^2 (2 p_12 + q_v) / r)) / b``
+    (the roots that make P positive definite: the stabilising solution). Hence
     ``K = [-sqrt(q_d / r), (-a + sqrt(a^2 + b^2 (2 p_12 + q_v) / r)) / b]`` kN per unit
-    error. Checked against ``scipy.linalg.solve_continuous_are`` in the tests; being
-    closed-form it costs nothing per design, which keeps the optimiser's batched
-    gradients cheap (every design has its own Q and R).
+    error. Equal to ``scipy.linalg.solve_continuous_are`` (tests); being closed-form it
+    costs nothing per design, which keeps the optimiser's batched gradients cheap.
     """
     m = np.asarray(mass_kg, dtype=float)
     b = FORCE_UNIT_N / m
