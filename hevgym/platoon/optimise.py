@@ -23,8 +23,9 @@ Choices (documented in ``docs/reproduction/ch5.md``):
 * A design whose vehicles collide gets ``COLLISION_PENALTY_J`` added (it is never kept).
 * ``t_max`` defaults to the initial schedule's duration: the seed optimises "without
   compensation on the duration of the drive schedule".
-* The state (stage, best design, cost, history, generator state) is written as JSON after
-  every stage and every kept perturbation; ``resume=True`` continues from it.
+* The state (stage, best design, cost, history, generator state, failure count) is written
+  as JSON after every stage and every batch of perturbations; ``resume=True`` continues
+  from it (an interrupted SLSQP stage restarts from the stage's starting design).
 """
 
 from __future__ import annotations
@@ -354,6 +355,9 @@ def optimise(
             fails = 0
             checkpoint("perturb", x_best, c_best, init_cost, fails)
         else:
+            # Persist the count and the generator, so a resumed search neither repeats
+            # these samples nor forgets them.
+            checkpoint("perturb", x_best, c_best, init_cost, fails)
             log(f"perturbations without improvement: {fails}/{n_perturbations}")
     checkpoint("done", x_best, c_best, init_cost, fails)
     return OptimisationResult(

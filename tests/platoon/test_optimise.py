@@ -54,3 +54,27 @@ def test_optimise_improves_stays_feasible_and_resumes(problem, tmp_path):
     assert float(cost[0]) == pytest.approx(res.optimal_cost_j, rel=1e-3)
     with pytest.raises(ConfigError):
         optimise(problem, n_perturbations=-1)
+
+
+class _Stop(Exception):
+    pass
+
+
+def test_interrupted_perturbation_search_resumes_where_it_stopped(problem, tmp_path):
+    kw = dict(seed=4, maxiter_simple=1, maxiter_full=1, maxiter_restart=1, n_perturbations=6,
+              perturbation_batch=2)  # fmt: skip
+    whole = optimise(problem, state_path=tmp_path / "whole.json", **kw)
+    state = tmp_path / "cut.json"
+
+    def stop_after_first_batch(msg):
+        if msg.startswith("perturbations without improvement"):
+            raise _Stop
+
+    with pytest.raises(_Stop):
+        optimise(problem, state_path=state, progress=stop_after_first_batch, **kw)
+    saved = json.loads(state.read_text())
+    assert saved["stage"] == "perturb" and saved["fails"] > 0
+    resumed = optimise(problem, state_path=state, resume=True, **kw)
+    assert json.loads(state.read_text())["stage"] == "done"
+    assert resumed.x_optimal == pytest.approx(whole.x_optimal)
+    assert resumed.optimal_cost_j == pytest.approx(whole.optimal_cost_j)
