@@ -39,7 +39,12 @@ def run_study_cmd(args: argparse.Namespace) -> int:
         "optimiser": _optimiser_args(args),
         "progress": _progress,
     }
-    if args.study in ("homogeneous", "decomposition"):
+    if args.study == "decomposition":
+        # --d0: homogeneous cases (Fig. 5.9); --order: heterogeneous ones (Fig. 5.11).
+        if args.d0 is not None or args.order is not None:
+            kw["gaps"] = tuple(args.d0 or ())
+            kw["orders"] = tuple(args.order or ())
+    elif args.study == "homogeneous":
         if args.d0 is not None:
             kw["gaps"] = tuple(args.d0)
     elif args.study == "heterogeneous":

@@ -140,37 +140,52 @@ def scenarios_study(gap_m: float = 30.0, **kw) -> list[dict]:
     return rows
 
 
-def decomposition_study(gaps=HOMOGENEOUS_GAPS_M, **kw) -> list[dict]:
-    """Fig. 5.9: savings of (2) optimised decoupled, (3) coupled initial, (4) coupled optimal
-    against (1) decoupled vehicles on the initial design (drag reduction off = decoupled)."""
+def _decompose(label: str, problem: PlatoonProblem, x_opt: np.ndarray) -> list[dict]:
+    """Cases 2-4 of Fig. 5.9 / 5.11 against case 1 for one optimised platoon."""
+    start = time.perf_counter()
+    n_dc = problem.n_dc
+    x = np.stack([problem.x0, x_opt])
+    scheds = [DriveSchedule(problem.length_m, r[:n_dc]) for r in x]
+    out = {}
+    for coupled in (False, True):
+        p = problem.platoon.replace(drag_reduction=coupled)
+        out[coupled] = simulate(
+            p, problem.road, scheds, x[:, n_dc:], dt_s=problem.dt_s, alpha=problem.alpha,
+            fleet_options=problem.fleet_options,
+        )  # fmt: skip
+    e1 = float(out[False].energy_j[0])
+    cases = {2: out[False].row(1), 3: out[True].row(0), 4: out[True].row(1)}
+    c1 = float(out[False].cost_j[0])
+    rows = []
+    for k, r in cases.items():
+        rows.append({
+            "case": f"{label}_case_{k}", "initial_cost_mj": c1 * 1e-6,
+            "optimal_cost_mj": r["cost_mj"],
+            "cost_reduction_pct": 100 * (1 - r["cost_mj"] / (c1 * 1e-6)),
+            "energy_case1_mj": e1 * 1e-6, "energy_mj": r["energy_mj"],
+            "energy_saving_pct": 100 * (1 - r["energy_mj"] / (e1 * 1e-6)),
+            "max_headway_error_initial_m": out[False].row(0)["max_headway_error_m"],
+            "max_headway_error_optimal_m": r["max_headway_error_m"],
+            "wall_s": time.perf_counter() - start,
+        })  # fmt: skip
+    return rows
+
+
+def decomposition_study(gaps=HOMOGENEOUS_GAPS_M, orders=(), **kw) -> list[dict]:
+    """Fig. 5.9 (homogeneous, ``gaps``) and Fig. 5.11 (heterogeneous, ``orders``): savings
+    of (2) optimised decoupled, (3) coupled initial, (4) coupled optimal against (1)
+    decoupled vehicles on the initial design (drag reduction off = decoupled). Re-uses (or
+    first runs) the optimisations of the homogeneous and heterogeneous studies."""
     rows = []
     for g in gaps:
         _, problem, x_opt = run_case(f"homogeneous_d0_{g:g}m", homogeneous(2, g),
-                                        seed_values=SEED_TABLE_5_4.get(float(g)), **kw)  # fmt: skip
-        start = time.perf_counter()
-        n_dc = problem.n_dc
-        x = np.stack([problem.x0, x_opt])
-        scheds = [DriveSchedule(problem.length_m, r[:n_dc]) for r in x]
-        out = {}
-        for coupled in (False, True):
-            p = problem.platoon.replace(drag_reduction=coupled)
-            ep = simulate(p, problem.road, scheds, x[:, n_dc:], dt_s=problem.dt_s,
-                          alpha=problem.alpha, fleet_options=problem.fleet_options)  # fmt: skip
-            out[coupled] = ep
-        e1 = float(out[False].energy_j[0])
-        cases = {2: out[False].row(1), 3: out[True].row(0), 4: out[True].row(1)}
-        c1 = float(out[False].cost_j[0])
-        for k, r in cases.items():
-            rows.append({
-                "case": f"d0_{g:g}m_case_{k}", "initial_cost_mj": c1 * 1e-6,
-                "optimal_cost_mj": r["cost_mj"],
-                "cost_reduction_pct": 100 * (1 - r["cost_mj"] / (c1 * 1e-6)),
-                "energy_case1_mj": e1 * 1e-6, "energy_mj": r["energy_mj"],
-                "energy_saving_pct": 100 * (1 - r["energy_mj"] / (e1 * 1e-6)),
-                "max_headway_error_initial_m": out[False].row(0)["max_headway_error_m"],
-                "max_headway_error_optimal_m": r["max_headway_error_m"],
-                "wall_s": time.perf_counter() - start,
-            })  # fmt: skip
+                                     seed_values=SEED_TABLE_5_4.get(float(g)), **kw)  # fmt: skip
+        rows += _decompose(f"d0_{g:g}m", problem, x_opt)
+    for k in orders:
+        _, problem, x_opt = run_case(f"heterogeneous_order_{k}",
+                                     heterogeneous(k, HETEROGENEOUS_GAP_M),
+                                     seed_values=SEED_TABLE_5_7.get(int(k)), **kw)  # fmt: skip
+        rows += _decompose(f"order_{k}", problem, x_opt)
     return rows
 
 
