@@ -21,12 +21,12 @@ def case_figures(row: dict, folder: str | Path) -> list[str]:
     plt = _plt()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    ep = row["_episodes"]
-    tr = ep.trace
+    # Two single-design episodes, initial then optimal (each simulated alone).
+    traces = [ep.trace for ep in row["_episodes"]]
     out = []
     fig, ax = plt.subplots(figsize=(7, 3.5))
-    for b, label in ((0, "initial"), (1, "optimal")):
-        ax.plot(tr["position_m"][b, :, 0], tr["reference_speed_mps"][b, :, 0], label=label)
+    for tr, label in zip(traces, ("initial", "optimal"), strict=True):
+        ax.plot(tr["position_m"][0, :, 0], tr["reference_speed_mps"][0, :, 0], label=label)
     ax.set_xlabel("distance [m]")
     ax.set_ylabel("v_des [m/s]")
     ax.set_title(f"{row['case']}: drive schedule (Fig. 5.6 / 5.10)")
@@ -37,10 +37,10 @@ def case_figures(row: dict, folder: str | Path) -> list[str]:
     plt.close(fig)
     out.append(str(path))
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
-    for b, (ax, label) in enumerate(zip(axes, ("initial", "optimal"), strict=True)):
-        t = tr["time_s"][b, :, 0]
+    for tr, ax, label in zip(traces, axes, ("initial", "optimal"), strict=True):
+        t = tr["time_s"][0, :, 0]
         for i in range(tr["gap_error_m"].shape[-1]):
-            ax.plot(t, tr["gap_error_m"][b, :, i], label=f"vehicle {i + 1}")
+            ax.plot(t, tr["gap_error_m"][0, :, i], label=f"vehicle {i + 1}")
         ax.set_title(f"{label} controller")
         ax.set_xlabel("time [s]")
     axes[0].set_ylabel("headway error [m]")

@@ -58,27 +58,36 @@ def run_case(
     state = Path(state_dir) / f"{name}.json"
     log = (lambda m: progress(f"[{name}] {m}")) if progress else None
     res = optimise(problem, state_path=state, resume=True, progress=log, **(optimiser or {}))
-    _, episodes = problem.evaluate(np.stack([res.x_initial, res.x_optimal]), "full", record=True)
-    init, opt = episodes.row(0), episodes.row(1)
+    # Each design is simulated alone: the ECMS candidate grid of the full model is shared
+    # by a batch (its ceiling is the batch's largest power demand), so a design's energy
+    # depends on its batch companions; alone, the reported numbers are reproducible.
+    episodes = [problem.evaluate(x, "full", record=True)[1] for x in (res.x_initial, res.x_optimal)]
+    init, opt = episodes[0].row(0), episodes[1].row(0)
     # The largest error after the launch transient (t > LAUNCH_S), as a second measure.
-    t = episodes.trace["time_s"][:, :, 0]
-    late = np.where((t > LAUNCH_S)[..., None], np.abs(episodes.trace["gap_error_m"]), 0.0)
-    late_max = late.max(axis=(1, 2))
+    late_max = []
+    for ep in episodes:
+        t = ep.trace["time_s"][0, :, 0]
+        late_max.append(float(np.abs(ep.trace["gap_error_m"][0, t > LAUNCH_S]).max()))
     row = {
         "case": name,
-        "initial_cost_mj": res.initial_cost_j * 1e-6,
-        "optimal_cost_mj": res.optimal_cost_j * 1e-6,
-        "cost_reduction_pct": 100.0 * (1.0 - res.optimal_cost_j / res.initial_cost_j),
+        "initial_cost_mj": init["cost_mj"],
+        "optimal_cost_mj": opt["cost_mj"],
+        "cost_reduction_pct": 100.0 * (1.0 - opt["cost_mj"] / init["cost_mj"]),
+        "optimiser_initial_cost_mj": res.initial_cost_j * 1e-6,
+        "optimiser_optimal_cost_mj": res.optimal_cost_j * 1e-6,
         "initial_energy_mj": init["energy_mj"],
         "optimal_energy_mj": opt["energy_mj"],
         "energy_reduction_pct": 100.0 * (1.0 - opt["energy_mj"] / init["energy_mj"]),
         "max_headway_error_initial_m": init["max_headway_error_m"],
         "max_headway_error_optimal_m": opt["max_headway_error_m"],
         "headway_error_ratio": init["max_headway_error_m"] / max(opt["max_headway_error_m"], 1e-12),
-        "max_headway_error_after_launch_initial_m": float(late_max[0]),
-        "max_headway_error_after_launch_optimal_m": float(late_max[1]),
+        "max_headway_error_after_launch_initial_m": late_max[0],
+        "max_headway_error_after_launch_optimal_m": late_max[1],
+        "max_headway_error_per_vehicle_initial_m": init["max_headway_error_per_vehicle_m"],
+        "max_headway_error_per_vehicle_optimal_m": opt["max_headway_error_per_vehicle_m"],
         "duration_initial_s": init["duration_s"],
         "duration_optimal_s": opt["duration_s"],
+        "soc_final_initial": init["soc_final"],
         "soc_final_optimal": opt["soc_final"],
         "collided_optimal": opt["collided"],
         "x_optimal": res.x_optimal.tolist(),
@@ -121,15 +130,14 @@ def scenarios_study(gap_m: float = 30.0, **kw) -> list[dict]:
     k750, k1500 = int(np.argmin(np.abs(d - 750))), int(np.argmin(np.abs(d - 1500)))
     designs = [x_dc0, peak_x_dc(x_dc0, k750, SCENARIO_PEAK_MPS),
                peak_x_dc(x_dc0, k1500, SCENARIO_PEAK_MPS)]  # fmt: skip
-    x = np.stack([np.concatenate([xd, x_opt[n_dc:]]) for xd in designs])
-    cost, ep = problem.evaluate(x, "full")
     rows = []
-    for j in range(3):
-        r = ep.row(j)
+    for j, xd in enumerate(designs):
+        # One design per simulation (the full model's batch coupling, see run_case).
+        r = problem.evaluate(np.concatenate([xd, x_opt[n_dc:]]), "full")[1].row(0)
         rows.append({
             "case": f"scenario_{j + 1}", "initial_cost_mj": base["initial_cost_mj"],
-            "optimal_cost_mj": float(cost[j]) * 1e-6,
-            "cost_reduction_pct": 100 * (1 - float(cost[j]) * 1e-6 / base["initial_cost_mj"]),
+            "optimal_cost_mj": r["cost_mj"],
+            "cost_reduction_pct": 100 * (1 - r["cost_mj"] / base["initial_cost_mj"]),
             "energy_mj": r["energy_mj"], "peak_position_m": [None, float(d[k750]),
                                                               float(d[k1500])][j],
             "max_headway_error_initial_m": base["max_headway_error_initial_m"],
@@ -144,18 +152,19 @@ def _decompose(label: str, problem: PlatoonProblem, x_opt: np.ndarray) -> list[d
     """Cases 2-4 of Fig. 5.9 / 5.11 against case 1 for one optimised platoon."""
     start = time.perf_counter()
     n_dc = problem.n_dc
-    x = np.stack([problem.x0, x_opt])
-    scheds = [DriveSchedule(problem.length_m, r[:n_dc]) for r in x]
     out = {}
     for coupled in (False, True):
         p = problem.platoon.replace(drag_reduction=coupled)
-        out[coupled] = simulate(
-            p, problem.road, scheds, x[:, n_dc:], dt_s=problem.dt_s, alpha=problem.alpha,
-            fleet_options=problem.fleet_options,
-        )  # fmt: skip
-    e1 = float(out[False].energy_j[0])
-    cases = {2: out[False].row(1), 3: out[True].row(0), 4: out[True].row(1)}
-    c1 = float(out[False].cost_j[0])
+        # One design per simulation (the full model's batch coupling, see run_case).
+        out[coupled] = [
+            simulate(p, problem.road, DriveSchedule(problem.length_m, x[:n_dc]), x[n_dc:],
+                     dt_s=problem.dt_s, alpha=problem.alpha,
+                     fleet_options=problem.fleet_options).row(0)
+            for x in (problem.x0, x_opt)
+        ]  # fmt: skip
+    e1 = out[False][0]["energy_mj"] * 1e6
+    cases = {2: out[False][1], 3: out[True][0], 4: out[True][1]}
+    c1 = out[False][0]["cost_mj"] * 1e6
     rows = []
     for k, r in cases.items():
         rows.append({
@@ -164,7 +173,7 @@ def _decompose(label: str, problem: PlatoonProblem, x_opt: np.ndarray) -> list[d
             "cost_reduction_pct": 100 * (1 - r["cost_mj"] / (c1 * 1e-6)),
             "energy_case1_mj": e1 * 1e-6, "energy_mj": r["energy_mj"],
             "energy_saving_pct": 100 * (1 - r["energy_mj"] / (e1 * 1e-6)),
-            "max_headway_error_initial_m": out[False].row(0)["max_headway_error_m"],
+            "max_headway_error_initial_m": out[False][0]["max_headway_error_m"],
             "max_headway_error_optimal_m": r["max_headway_error_m"],
             "wall_s": time.perf_counter() - start,
         })  # fmt: skip

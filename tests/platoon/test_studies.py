@@ -1,13 +1,22 @@
 """Study helpers of Section 5.5 (the Fig. 5.9 / 5.11 decomposition)."""
 
+import json
+
 import numpy as np
 import pytest
 
 from hevgym.errors import ConfigError
 from hevgym.platoon.optimise import PlatoonProblem
 from hevgym.platoon.road import random_profile
-from hevgym.platoon.studies import SEED_TABLE_5_7, STUDIES, _decompose, run_study
-from hevgym.platoon.vehicles import heterogeneous
+from hevgym.platoon.studies import (
+    SEED_TABLE_5_7,
+    STUDIES,
+    _decompose,
+    _problem,
+    run_case,
+    run_study,
+)
+from hevgym.platoon.vehicles import heterogeneous, homogeneous
 
 
 def test_decomposition_cases_against_decoupled_baseline():
@@ -35,3 +44,28 @@ def test_all_seed_cases_are_defined():
     assert set(STUDIES) == {"homogeneous", "heterogeneous", "scenarios", "decomposition"}
     with pytest.raises(ConfigError, match="study"):
         run_study("nonsense")
+
+
+def test_run_case_reports_each_design_simulated_alone(tmp_path):
+    platoon = homogeneous(2, 10.0)
+    opts = {"dt_s": 1.0}
+    # A finished optimisation state whose "optimum" has stiffer controllers.
+    problem = _problem(platoon, opts)
+    x_opt = problem.x0.copy()
+    x_opt[problem.n_dc :] = [10.0, 10.0, 10.0, 10.0, 1.0, 1.0]
+    state = {
+        "stage": "done", "x": x_opt.tolist(), "cost_j": 1.0, "x_initial": problem.x0.tolist(),
+        "initial_cost_j": 2.0, "history": [], "fails": 0, "wall_s": 0.0,
+        "rng_state": np.random.default_rng(0).bit_generator.state,
+    }  # fmt: skip
+    (tmp_path / "case.json").write_text(json.dumps(state))
+    row, problem, _ = run_case("case", platoon, state_dir=tmp_path, options=opts)
+    alone = [float(problem.evaluate(x, "full")[0][0]) * 1e-6 for x in (problem.x0, x_opt)]
+    assert row["initial_cost_mj"] == pytest.approx(alone[0], rel=1e-12)
+    assert row["optimal_cost_mj"] == pytest.approx(alone[1], rel=1e-12)
+    # The optimiser's own (batch) values are kept apart.
+    assert row["optimiser_optimal_cost_mj"] == pytest.approx(1e-6)
+    assert row["max_headway_error_optimal_m"] == pytest.approx(
+        max(row["max_headway_error_per_vehicle_optimal_m"])
+    )
+    assert len(row["_episodes"]) == 2
