@@ -38,6 +38,7 @@ def run_study_cmd(args: argparse.Namespace) -> int:
         "options": {"n_dc": args.n_dc, "dt_s": args.dt, "alpha": args.alpha},
         "optimiser": _optimiser_args(args),
         "progress": _progress,
+        "evaluation_dt_s": args.eval_dt,
     }
     if args.study == "decomposition":
         # --d0: homogeneous cases (Fig. 5.9); --order: heterogeneous ones (Fig. 5.11).
@@ -135,6 +136,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=16,
         help="non-improving random perturbations that end the search (seed: 500)",
+    )
+    st.add_argument(
+        "--eval-dt",
+        type=float,
+        default=0.1,
+        help="step of the simulations that report each case [s] (optimisation: --dt)",
     )
     st.add_argument("--maxiter-simple", type=int, default=40)
     st.add_argument("--maxiter-full", type=int, default=8)

@@ -21,7 +21,7 @@ from hevgym.errors import ConfigError
 from hevgym.platoon.optimise import PlatoonProblem, optimise
 from hevgym.platoon.road import study_road
 from hevgym.platoon.schedule import DriveSchedule, peak_x_dc
-from hevgym.platoon.simulate import simulate
+from hevgym.platoon.simulate import DEFAULT_DT_S, simulate
 from hevgym.platoon.vehicles import Platoon, heterogeneous, homogeneous
 
 SEED_TABLE_5_4 = {3.0: (5.561, 4.520, 18.7), 10.0: (6.376, 5.280, 17.4), 30.0: (6.910, 5.523, 20.1)}
@@ -34,6 +34,12 @@ HOMOGENEOUS_GAPS_M = (3.0, 10.0, 30.0)
 HETEROGENEOUS_GAP_M = 10.0  # not given in Section 5.5.2; the middle value of Table 5.4
 SCENARIO_PEAK_MPS = 25.0  # not given for Fig. 5.8
 LAUNCH_S = 10.0  # the start from rest, excluded from the second headway-error measure
+# Step of the simulations that report a case. The optimiser works at the problem's step
+# (0.5 s by default, for speed); the LQR of Section 5.3 is a continuous-time law, and held
+# for 0.5 s its force lags the reference by a quarter of a second, which doubles the launch
+# errors (docs/reproduction/ch5.md). Reported numbers therefore come from 0.1 s steps,
+# with the optimisation step's values kept beside them.
+EVALUATION_DT_S = 0.1
 
 
 def _problem(platoon: Platoon, options: dict) -> PlatoonProblem:
@@ -50,8 +56,13 @@ def run_case(
     options: dict | None = None,
     optimiser: dict | None = None,
     progress: Callable[[str], None] | None = None,
+    evaluation_dt_s: float | None = EVALUATION_DT_S,
 ) -> tuple[dict, PlatoonProblem, np.ndarray]:
-    """Optimise one platoon (resuming from ``state_dir``) and summarise it."""
+    """Optimise one platoon (resuming from ``state_dir``) and summarise it.
+
+    Returns the JSON row, the problem at the evaluation step ``evaluation_dt_s`` (None:
+    the optimisation step) on which the row was computed, and the optimal design.
+    """
     options = options or {}
     start = time.perf_counter()
     problem = _problem(platoon, options)
@@ -61,6 +72,9 @@ def run_case(
     # Each design is simulated alone: the ECMS candidate grid of the full model is shared
     # by a batch (its ceiling is the batch's largest power demand), so a design's energy
     # depends on its batch companions; alone, the reported numbers are reproducible.
+    at_opt_dt = [problem.evaluate(x, "full")[1].row(0) for x in (res.x_initial, res.x_optimal)]
+    if evaluation_dt_s is not None and evaluation_dt_s != problem.dt_s:
+        problem = _problem(platoon, {**options, "dt_s": evaluation_dt_s})
     episodes = [problem.evaluate(x, "full", record=True)[1] for x in (res.x_initial, res.x_optimal)]
     init, opt = episodes[0].row(0), episodes[1].row(0)
     # The largest error after the launch transient (t > LAUNCH_S), as a second measure.
@@ -90,6 +104,16 @@ def run_case(
         "soc_final_initial": init["soc_final"],
         "soc_final_optimal": opt["soc_final"],
         "collided_optimal": opt["collided"],
+        "evaluation_dt_s": problem.dt_s,
+        "at_optimisation_dt": {
+            "dt_s": options.get("dt_s", DEFAULT_DT_S),
+            "initial_cost_mj": at_opt_dt[0]["cost_mj"],
+            "optimal_cost_mj": at_opt_dt[1]["cost_mj"],
+            "initial_energy_mj": at_opt_dt[0]["energy_mj"],
+            "optimal_energy_mj": at_opt_dt[1]["energy_mj"],
+            "max_headway_error_initial_m": at_opt_dt[0]["max_headway_error_m"],
+            "max_headway_error_optimal_m": at_opt_dt[1]["max_headway_error_m"],
+        },
         "x_optimal": res.x_optimal.tolist(),
         "evaluations": res.evaluations,
         "wall_s": time.perf_counter() - start,

@@ -59,7 +59,11 @@ def test_run_case_reports_each_design_simulated_alone(tmp_path):
         "rng_state": np.random.default_rng(0).bit_generator.state,
     }  # fmt: skip
     (tmp_path / "case.json").write_text(json.dumps(state))
-    row, problem, _ = run_case("case", platoon, state_dir=tmp_path, options=opts)
+    row, problem, _ = run_case(
+        "case", platoon, state_dir=tmp_path, options=opts, evaluation_dt_s=0.5
+    )
+    assert problem.dt_s == 0.5 and row["evaluation_dt_s"] == 0.5
+    assert row["at_optimisation_dt"]["dt_s"] == 1.0
     alone = [float(problem.evaluate(x, "full")[0][0]) * 1e-6 for x in (problem.x0, x_opt)]
     assert row["initial_cost_mj"] == pytest.approx(alone[0], rel=1e-12)
     assert row["optimal_cost_mj"] == pytest.approx(alone[1], rel=1e-12)
