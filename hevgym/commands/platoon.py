@@ -31,7 +31,18 @@ def _optimiser_args(args) -> dict:
 
 
 def run_study_cmd(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from hevgym.errors import ConfigError
     from hevgym.platoon import studies
+
+    # The optimiser's resumable states are <state-dir>/<case>.json; a report written into
+    # that folder could replace one of them and lose the run.
+    if args.json and Path(args.json).resolve().parent == Path(args.state_dir).resolve():
+        raise ConfigError(
+            f"--json {args.json!r} is inside --state-dir {args.state_dir!r}, where the "
+            "optimiser keeps its states; write the report elsewhere"
+        )
 
     kw = {
         "state_dir": args.state_dir,

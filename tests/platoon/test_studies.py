@@ -73,3 +73,13 @@ def test_run_case_reports_each_design_simulated_alone(tmp_path):
         max(row["max_headway_error_per_vehicle_optimal_m"])
     )
     assert len(row["_episodes"]) == 2
+
+
+def test_study_command_refuses_a_report_inside_the_state_folder(tmp_path, capsys):
+    from hevgym.cli import main
+
+    argv = ["platoon", "study", "homogeneous", "--d0", "3", "--state-dir", str(tmp_path),
+            "--json", str(tmp_path / "homogeneous_d0_3m.json")]  # fmt: skip
+    assert main(argv) == 2
+    assert "--state-dir" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
