@@ -6,7 +6,12 @@ reports the JSON row of the CLI: ``case``, ``initial_cost_mj``, ``optimal_cost_m
 ``wall_s``, plus energies (Eq. 5.39 without the headway term) and the seed's numbers.
 
 Optimisation states are kept in ``state_dir`` (one JSON per case) so that a study resumes
-and the ``scenarios`` / ``decomposition`` studies re-use the homogeneous optima.
+and the ``scenarios`` / ``decomposition`` studies re-use the optima.
+
+Reported numbers come from simulations of one design at a time (the full model's ECMS
+candidate set depends on the whole batch) at :data:`EVALUATION_DT_S` (the sampled
+continuous-time LQR needs a finer step than the optimiser's 0.5 s); the values at the
+optimisation step are kept in each row under ``at_optimisation_dt``.
 """
 
 from __future__ import annotations
