@@ -31,15 +31,32 @@ def _optimiser_args(args) -> dict:
 
 
 def run_study_cmd(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from hevgym.errors import ConfigError
     from hevgym.platoon import studies
+
+    # The optimiser's resumable states are <state-dir>/<case>.json; a report written into
+    # that folder could replace one of them and lose the run.
+    if args.json and Path(args.json).resolve().parent == Path(args.state_dir).resolve():
+        raise ConfigError(
+            f"--json {args.json!r} is inside --state-dir {args.state_dir!r}, where the "
+            "optimiser keeps its states; write the report elsewhere"
+        )
 
     kw = {
         "state_dir": args.state_dir,
         "options": {"n_dc": args.n_dc, "dt_s": args.dt, "alpha": args.alpha},
         "optimiser": _optimiser_args(args),
         "progress": _progress,
+        "evaluation_dt_s": args.eval_dt,
     }
-    if args.study in ("homogeneous", "decomposition"):
+    if args.study == "decomposition":
+        # --d0: homogeneous cases (Fig. 5.9); --order: heterogeneous ones (Fig. 5.11).
+        if args.d0 is not None or args.order is not None:
+            kw["gaps"] = tuple(args.d0 or ())
+            kw["orders"] = tuple(args.order or ())
+    elif args.study == "homogeneous":
         if args.d0 is not None:
             kw["gaps"] = tuple(args.d0)
     elif args.study == "heterogeneous":
@@ -130,6 +147,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=int,
         default=16,
         help="non-improving random perturbations that end the search (seed: 500)",
+    )
+    st.add_argument(
+        "--eval-dt",
+        type=float,
+        default=0.1,
+        help="step of the simulations that report each case [s] (optimisation: --dt)",
     )
     st.add_argument("--maxiter-simple", type=int, default=40)
     st.add_argument("--maxiter-full", type=int, default=8)

@@ -6,7 +6,12 @@ reports the JSON row of the CLI: ``case``, ``initial_cost_mj``, ``optimal_cost_m
 ``wall_s``, plus energies (Eq. 5.39 without the headway term) and the seed's numbers.
 
 Optimisation states are kept in ``state_dir`` (one JSON per case) so that a study resumes
-and the ``scenarios`` / ``decomposition`` studies re-use the homogeneous optima.
+and the ``scenarios`` / ``decomposition`` studies re-use the optima.
+
+Reported numbers come from simulations of one design at a time (the full model's ECMS
+candidate set depends on the whole batch) at :data:`EVALUATION_DT_S` (the sampled
+continuous-time LQR needs a finer step than the optimiser's 0.5 s); the values at the
+optimisation step are kept in each row under ``at_optimisation_dt``.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from hevgym.errors import ConfigError
 from hevgym.platoon.optimise import PlatoonProblem, optimise
 from hevgym.platoon.road import study_road
 from hevgym.platoon.schedule import DriveSchedule, peak_x_dc
-from hevgym.platoon.simulate import simulate
+from hevgym.platoon.simulate import DEFAULT_DT_S, simulate
 from hevgym.platoon.vehicles import Platoon, heterogeneous, homogeneous
 
 SEED_TABLE_5_4 = {3.0: (5.561, 4.520, 18.7), 10.0: (6.376, 5.280, 17.4), 30.0: (6.910, 5.523, 20.1)}
@@ -34,6 +39,12 @@ HOMOGENEOUS_GAPS_M = (3.0, 10.0, 30.0)
 HETEROGENEOUS_GAP_M = 10.0  # not given in Section 5.5.2; the middle value of Table 5.4
 SCENARIO_PEAK_MPS = 25.0  # not given for Fig. 5.8
 LAUNCH_S = 10.0  # the start from rest, excluded from the second headway-error measure
+# Step of the simulations that report a case. The optimiser works at the problem's step
+# (0.5 s by default, for speed); the LQR of Section 5.3 is a continuous-time law, and held
+# for 0.5 s its force lags the reference by a quarter of a second, which doubles the launch
+# errors (docs/reproduction/ch5.md). Reported numbers therefore come from 0.1 s steps,
+# with the optimisation step's values kept beside them.
+EVALUATION_DT_S = 0.1
 
 
 def _problem(platoon: Platoon, options: dict) -> PlatoonProblem:
@@ -50,37 +61,64 @@ def run_case(
     options: dict | None = None,
     optimiser: dict | None = None,
     progress: Callable[[str], None] | None = None,
+    evaluation_dt_s: float | None = EVALUATION_DT_S,
 ) -> tuple[dict, PlatoonProblem, np.ndarray]:
-    """Optimise one platoon (resuming from ``state_dir``) and summarise it."""
+    """Optimise one platoon (resuming from ``state_dir``) and summarise it.
+
+    Returns the JSON row, the problem at the evaluation step ``evaluation_dt_s`` (None:
+    the optimisation step) on which the row was computed, and the optimal design.
+    """
     options = options or {}
     start = time.perf_counter()
     problem = _problem(platoon, options)
     state = Path(state_dir) / f"{name}.json"
     log = (lambda m: progress(f"[{name}] {m}")) if progress else None
     res = optimise(problem, state_path=state, resume=True, progress=log, **(optimiser or {}))
-    _, episodes = problem.evaluate(np.stack([res.x_initial, res.x_optimal]), "full", record=True)
-    init, opt = episodes.row(0), episodes.row(1)
+    # Each design is simulated alone: the ECMS candidate grid of the full model is shared
+    # by a batch (its ceiling is the batch's largest power demand), so a design's energy
+    # depends on its batch companions; alone, the reported numbers are reproducible.
+    at_opt_dt = [problem.evaluate(x, "full")[1].row(0) for x in (res.x_initial, res.x_optimal)]
+    if evaluation_dt_s is not None and evaluation_dt_s != problem.dt_s:
+        problem = _problem(platoon, {**options, "dt_s": evaluation_dt_s})
+    episodes = [problem.evaluate(x, "full", record=True)[1] for x in (res.x_initial, res.x_optimal)]
+    init, opt = episodes[0].row(0), episodes[1].row(0)
     # The largest error after the launch transient (t > LAUNCH_S), as a second measure.
-    t = episodes.trace["time_s"][:, :, 0]
-    late = np.where((t > LAUNCH_S)[..., None], np.abs(episodes.trace["gap_error_m"]), 0.0)
-    late_max = late.max(axis=(1, 2))
+    late_max = []
+    for ep in episodes:
+        t = ep.trace["time_s"][0, :, 0]
+        late_max.append(float(np.abs(ep.trace["gap_error_m"][0, t > LAUNCH_S]).max()))
     row = {
         "case": name,
-        "initial_cost_mj": res.initial_cost_j * 1e-6,
-        "optimal_cost_mj": res.optimal_cost_j * 1e-6,
-        "cost_reduction_pct": 100.0 * (1.0 - res.optimal_cost_j / res.initial_cost_j),
+        "initial_cost_mj": init["cost_mj"],
+        "optimal_cost_mj": opt["cost_mj"],
+        "cost_reduction_pct": 100.0 * (1.0 - opt["cost_mj"] / init["cost_mj"]),
+        "optimiser_initial_cost_mj": res.initial_cost_j * 1e-6,
+        "optimiser_optimal_cost_mj": res.optimal_cost_j * 1e-6,
         "initial_energy_mj": init["energy_mj"],
         "optimal_energy_mj": opt["energy_mj"],
         "energy_reduction_pct": 100.0 * (1.0 - opt["energy_mj"] / init["energy_mj"]),
         "max_headway_error_initial_m": init["max_headway_error_m"],
         "max_headway_error_optimal_m": opt["max_headway_error_m"],
         "headway_error_ratio": init["max_headway_error_m"] / max(opt["max_headway_error_m"], 1e-12),
-        "max_headway_error_after_launch_initial_m": float(late_max[0]),
-        "max_headway_error_after_launch_optimal_m": float(late_max[1]),
+        "max_headway_error_after_launch_initial_m": late_max[0],
+        "max_headway_error_after_launch_optimal_m": late_max[1],
+        "max_headway_error_per_vehicle_initial_m": init["max_headway_error_per_vehicle_m"],
+        "max_headway_error_per_vehicle_optimal_m": opt["max_headway_error_per_vehicle_m"],
         "duration_initial_s": init["duration_s"],
         "duration_optimal_s": opt["duration_s"],
+        "soc_final_initial": init["soc_final"],
         "soc_final_optimal": opt["soc_final"],
         "collided_optimal": opt["collided"],
+        "evaluation_dt_s": problem.dt_s,
+        "at_optimisation_dt": {
+            "dt_s": options.get("dt_s", DEFAULT_DT_S),
+            "initial_cost_mj": at_opt_dt[0]["cost_mj"],
+            "optimal_cost_mj": at_opt_dt[1]["cost_mj"],
+            "initial_energy_mj": at_opt_dt[0]["energy_mj"],
+            "optimal_energy_mj": at_opt_dt[1]["energy_mj"],
+            "max_headway_error_initial_m": at_opt_dt[0]["max_headway_error_m"],
+            "max_headway_error_optimal_m": at_opt_dt[1]["max_headway_error_m"],
+        },
         "x_optimal": res.x_optimal.tolist(),
         "evaluations": res.evaluations,
         "wall_s": time.perf_counter() - start,
@@ -121,15 +159,14 @@ def scenarios_study(gap_m: float = 30.0, **kw) -> list[dict]:
     k750, k1500 = int(np.argmin(np.abs(d - 750))), int(np.argmin(np.abs(d - 1500)))
     designs = [x_dc0, peak_x_dc(x_dc0, k750, SCENARIO_PEAK_MPS),
                peak_x_dc(x_dc0, k1500, SCENARIO_PEAK_MPS)]  # fmt: skip
-    x = np.stack([np.concatenate([xd, x_opt[n_dc:]]) for xd in designs])
-    cost, ep = problem.evaluate(x, "full")
     rows = []
-    for j in range(3):
-        r = ep.row(j)
+    for j, xd in enumerate(designs):
+        # One design per simulation (the full model's batch coupling, see run_case).
+        r = problem.evaluate(np.concatenate([xd, x_opt[n_dc:]]), "full")[1].row(0)
         rows.append({
             "case": f"scenario_{j + 1}", "initial_cost_mj": base["initial_cost_mj"],
-            "optimal_cost_mj": float(cost[j]) * 1e-6,
-            "cost_reduction_pct": 100 * (1 - float(cost[j]) * 1e-6 / base["initial_cost_mj"]),
+            "optimal_cost_mj": r["cost_mj"],
+            "cost_reduction_pct": 100 * (1 - r["cost_mj"] / base["initial_cost_mj"]),
             "energy_mj": r["energy_mj"], "peak_position_m": [None, float(d[k750]),
                                                               float(d[k1500])][j],
             "max_headway_error_initial_m": base["max_headway_error_initial_m"],
@@ -140,37 +177,53 @@ def scenarios_study(gap_m: float = 30.0, **kw) -> list[dict]:
     return rows
 
 
-def decomposition_study(gaps=HOMOGENEOUS_GAPS_M, **kw) -> list[dict]:
-    """Fig. 5.9: savings of (2) optimised decoupled, (3) coupled initial, (4) coupled optimal
-    against (1) decoupled vehicles on the initial design (drag reduction off = decoupled)."""
+def _decompose(label: str, problem: PlatoonProblem, x_opt: np.ndarray) -> list[dict]:
+    """Cases 2-4 of Fig. 5.9 / 5.11 against case 1 for one optimised platoon."""
+    start = time.perf_counter()
+    n_dc = problem.n_dc
+    out = {}
+    for coupled in (False, True):
+        p = problem.platoon.replace(drag_reduction=coupled)
+        # One design per simulation (the full model's batch coupling, see run_case).
+        out[coupled] = [
+            simulate(p, problem.road, DriveSchedule(problem.length_m, x[:n_dc]), x[n_dc:],
+                     dt_s=problem.dt_s, alpha=problem.alpha,
+                     fleet_options=problem.fleet_options).row(0)
+            for x in (problem.x0, x_opt)
+        ]  # fmt: skip
+    e1 = out[False][0]["energy_mj"] * 1e6
+    cases = {2: out[False][1], 3: out[True][0], 4: out[True][1]}
+    c1 = out[False][0]["cost_mj"] * 1e6
+    rows = []
+    for k, r in cases.items():
+        rows.append({
+            "case": f"{label}_case_{k}", "initial_cost_mj": c1 * 1e-6,
+            "optimal_cost_mj": r["cost_mj"],
+            "cost_reduction_pct": 100 * (1 - r["cost_mj"] / (c1 * 1e-6)),
+            "energy_case1_mj": e1 * 1e-6, "energy_mj": r["energy_mj"],
+            "energy_saving_pct": 100 * (1 - r["energy_mj"] / (e1 * 1e-6)),
+            "max_headway_error_initial_m": out[False][0]["max_headway_error_m"],
+            "max_headway_error_optimal_m": r["max_headway_error_m"],
+            "wall_s": time.perf_counter() - start,
+        })  # fmt: skip
+    return rows
+
+
+def decomposition_study(gaps=HOMOGENEOUS_GAPS_M, orders=(), **kw) -> list[dict]:
+    """Fig. 5.9 (homogeneous, ``gaps``) and Fig. 5.11 (heterogeneous, ``orders``): savings
+    of (2) optimised decoupled, (3) coupled initial, (4) coupled optimal against (1)
+    decoupled vehicles on the initial design (drag reduction off = decoupled). Re-uses (or
+    first runs) the optimisations of the homogeneous and heterogeneous studies."""
     rows = []
     for g in gaps:
         _, problem, x_opt = run_case(f"homogeneous_d0_{g:g}m", homogeneous(2, g),
-                                        seed_values=SEED_TABLE_5_4.get(float(g)), **kw)  # fmt: skip
-        start = time.perf_counter()
-        n_dc = problem.n_dc
-        x = np.stack([problem.x0, x_opt])
-        scheds = [DriveSchedule(problem.length_m, r[:n_dc]) for r in x]
-        out = {}
-        for coupled in (False, True):
-            p = problem.platoon.replace(drag_reduction=coupled)
-            ep = simulate(p, problem.road, scheds, x[:, n_dc:], dt_s=problem.dt_s,
-                          alpha=problem.alpha, fleet_options=problem.fleet_options)  # fmt: skip
-            out[coupled] = ep
-        e1 = float(out[False].energy_j[0])
-        cases = {2: out[False].row(1), 3: out[True].row(0), 4: out[True].row(1)}
-        c1 = float(out[False].cost_j[0])
-        for k, r in cases.items():
-            rows.append({
-                "case": f"d0_{g:g}m_case_{k}", "initial_cost_mj": c1 * 1e-6,
-                "optimal_cost_mj": r["cost_mj"],
-                "cost_reduction_pct": 100 * (1 - r["cost_mj"] / (c1 * 1e-6)),
-                "energy_case1_mj": e1 * 1e-6, "energy_mj": r["energy_mj"],
-                "energy_saving_pct": 100 * (1 - r["energy_mj"] / (e1 * 1e-6)),
-                "max_headway_error_initial_m": out[False].row(0)["max_headway_error_m"],
-                "max_headway_error_optimal_m": r["max_headway_error_m"],
-                "wall_s": time.perf_counter() - start,
-            })  # fmt: skip
+                                     seed_values=SEED_TABLE_5_4.get(float(g)), **kw)  # fmt: skip
+        rows += _decompose(f"d0_{g:g}m", problem, x_opt)
+    for k in orders:
+        _, problem, x_opt = run_case(f"heterogeneous_order_{k}",
+                                     heterogeneous(k, HETEROGENEOUS_GAP_M),
+                                     seed_values=SEED_TABLE_5_7.get(int(k)), **kw)  # fmt: skip
+        rows += _decompose(f"order_{k}", problem, x_opt)
     return rows
 
 
