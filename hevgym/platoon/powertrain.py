@@ -177,7 +177,8 @@ def ecms_step(
 
     The decision of ``baselines.ecms.ecms_choose`` (same cost: fuel + ``weight`` E_b /
     Q_LHV + the infeasibility penalty, Eq. 4.4-4.5 / 5.12; ``weight = s p(SOC)``, batch
-    shape) over ``actions`` (candidates on a new last axis). ``EECVT.step`` is elementwise,
+    shape) over ``actions`` (candidates on the last axis: shape ``(n,)`` shared by the
+    batch, or batch shape plus ``(n,)``). ``EECVT.step`` is elementwise,
     so the chosen candidates' fields are read from the candidates' step instead of stepping
     again; only the fields a fleet step reports are gathered (a test checks that the result
     equals ``ecms_choose`` followed by a step with its choice).
@@ -201,7 +202,8 @@ def ecms_step(
     flat = np.arange(j.size) * cost.shape[-1] + j.reshape(-1)
     chosen = _Chosen(*(np.asarray(getattr(r, name)).reshape(-1)[flat].reshape(j.shape)
                        for name in _Chosen._fields))  # fmt: skip
-    return actions[j], chosen
+    best = np.take_along_axis(np.broadcast_to(actions, cost.shape), j[..., None], axis=-1)
+    return best[..., 0], chosen
 
 
 def _groups(vehicles: tuple[VehicleParams, ...]) -> list[tuple[VehicleParams, np.ndarray]]:
@@ -253,24 +255,32 @@ class EECVTFleet:
         return self.soc_des.copy()
 
     def _candidates(self, pt: EECVT, demand: Demand, soc: np.ndarray) -> np.ndarray:
-        """ECMS candidates for one step: engine off plus engine powers up to a ceiling.
+        """ECMS candidates for one step of each vehicle: engine off plus powers to a ceiling.
 
         An engine power above what the shaft needs plus what the battery can absorb would be
         derated by the battery management inside ``EECVT.step`` (it is never better than a
-        lower power on the optimal line, and costs a bisection per call), so the candidate
-        powers span the optimal-BSFC line from its lowest power to
-        ``max(P_shaft, 0) + P_charge,max(SOC)`` (the largest over the batch), uniformly in
-        power. Where even the line's lowest power exceeds it (braking), the candidates are
-        engine off and that lowest point.
+        lower power on the optimal line, and costs a derate per call), so each element's
+        candidate powers span the optimal-BSFC line from its lowest power to its own
+        ``max(P_shaft, 0) + P_charge,max(SOC)``, uniformly in power. The ceiling is per
+        element so that a vehicle's decision never depends on what else is in the batch
+        (the other vehicles of the platoon, other designs). Where even the line's lowest
+        power exceeds it (braking) the powers collapse onto that lowest point.
+
+        Returns
+        -------
+        ndarray, shape ``soc.shape + (n_candidates,)``
+            Actions; the first is engine off.
         """
         line = pt.optimal_line
         p_shaft = np.maximum(demand.shaft_torque_nm * demand.shaft_speed_rad_s, 0.0)
         _, p_chg = battery_model.power_limits_w(pt.vehicle.battery, soc)
-        ceiling = float(np.max(p_shaft + p_chg))
-        ceiling = min(max(ceiling, line.min_power_w), line.max_power_w)
-        powers = np.linspace(line.min_power_w, ceiling, self.actions.size - 1)
-        acts = np.concatenate([[-1.0], pt.action_for_engine_power(powers)])
-        return np.unique(np.clip(acts, -1.0, 1.0))
+        ceiling = np.clip(p_shaft + p_chg, line.min_power_w, line.max_power_w)
+        frac = np.linspace(0.0, 1.0, self.actions.size - 1)
+        powers = line.min_power_w + (ceiling[..., None] - line.min_power_w) * frac
+        acts = np.empty((*powers.shape[:-1], self.actions.size))
+        acts[..., 0] = -1.0
+        acts[..., 1:] = np.clip(pt.action_for_engine_power(powers), -1.0, 1.0)
+        return acts
 
     def realise(
         self,

@@ -78,6 +78,28 @@ def test_ecms_step_is_ecms_choose_then_its_step():
     assert len(np.unique(best)) > 1  # not one answer everywhere
 
 
+def test_a_vehicles_step_does_not_depend_on_its_batch_companions():
+    # Three identical vans (one powertrain group) in two batch rows: each element's ECMS
+    # candidates come from its own demand and SOC, so stepping any element alone gives
+    # the same result as stepping it among the others.
+    fleet = EECVTFleet((preset("van-ch5"),) * 3)
+    f = np.array([[900.0, 3000.0, -500.0], [6000.0, 200.0, 1500.0]])
+    v = np.array([[12.0, 20.0, 8.0], [25.0, 3.0, 15.0]])
+    soc = np.array([[0.55, 0.62, 0.48], [0.6, 0.5, 0.66]])
+    g = np.array([[0.0, 0.03, -0.02], [0.01, 0.0, 0.04]])
+    together = fleet.realise(f, v, soc, g, 0.1, 0.5)
+    alone_fleet = EECVTFleet((preset("van-ch5"),))
+    for i in range(2):
+        for k in range(3):
+            alone = alone_fleet.realise(
+                f[i, k : k + 1], v[i, k : k + 1], soc[i, k : k + 1], g[i, k : k + 1], 0.1, 0.5
+            )
+            for name in ("speed_end_mps", "soc_end", "fuel_energy_j", "battery_energy_j"):
+                assert getattr(alone, name)[..., 0] == pytest.approx(
+                    getattr(together, name)[i, k], rel=1e-12, abs=1e-9
+                ), (i, k, name)
+
+
 def test_soc_penalty_eq513():
     assert soc_penalty(0.6, 0.6, 0.1) == pytest.approx(1.0)
     assert soc_penalty(0.7, 0.6, 0.1) == pytest.approx(0.0)
