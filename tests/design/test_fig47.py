@@ -1,0 +1,155 @@
+"""The Fig. 4.7 study's pieces: screening, the evaluation cache, the compass refinement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hevgym.design import fig47
+from hevgym.design.costs import component_cost
+from hevgym.design.evaluator import evaluate_static
+from hevgym.design.fig47 import (
+    SEED_OPTIMA,
+    EvalCache,
+    ScreenedEvaluator,
+    refine,
+    starts_for,
+    true_j,
+)
+from hevgym.design.fig47_report import figure, markdown_table
+from hevgym.design.space import from_unit, to_unit
+from hevgym.errors import ConfigError
+
+# A statically feasible design (Table 4.7, consistent reading) and one that is not: a
+# base speed of (30/pi) 60e3/150 = 3820 rpm > 2000 rpm violates c_2.
+FEASIBLE = np.array([40.0, 250.0, 60.0, 275.0, 3.5, 250.0, 10.0])
+SLOW_A = np.array([60.0, 150.0, 60.0, 275.0, 3.5, 250.0, 10.0])
+
+U_STAR = np.array([0.2, -0.2, 0.0, 0.0, 0.4, 0.0, 0.0])
+
+
+def fake_result(x: np.ndarray) -> dict:
+    """A made-up smooth 'ECMS' answer with its maximum at U_STAR (unit coordinates)."""
+    mpg = 60.0 - 10.0 * float(np.sum((to_unit(x) - U_STAR) ** 2))
+    return {
+        "feasible": True,
+        "violations": [],
+        "mpg_udds": mpg + 5.0,
+        "mpg_hwfet": mpg - 5.0 * 0.55 / 0.45,
+        "mpg_combined": mpg,
+        "j_c": float(component_cost(x)[0]),
+    }
+
+
+def test_true_j_is_eq_4_3_and_inf_when_infeasible():
+    r = fake_result(FEASIBLE)
+    assert true_j(r, 2.0) == pytest.approx(-r["mpg_combined"] + 2.0 * r["j_c"])
+    assert true_j({**r, "feasible": False}, 1.0) == float("inf")
+    assert true_j({**r, "mpg_combined": None}, 1.0) == float("inf")
+
+
+def test_screened_evaluator_skips_ecms_for_static_violations(monkeypatch):
+    calls = []
+
+    def fake_evaluate(x, architecture="eecvt"):
+        calls.append(architecture)
+        return fake_result(np.asarray(x))
+
+    monkeypatch.setattr("hevgym.design.evaluator.evaluate_design", fake_evaluate)
+    ev = ScreenedEvaluator("bp2")
+    skipped = ev(SLOW_A)
+    assert calls == []
+    assert skipped["mpg_combined"] is None and not skipped["feasible"]
+    assert skipped["violations"] == ["a_base_speed"]
+    assert skipped["error"].startswith("not run")
+    assert skipped["j_c"] == pytest.approx(float(component_cost(SLOW_A)[0]))
+    ran = ev(FEASIBLE)
+    assert calls == ["bp2"] and ran["mpg_combined"] is not None
+
+
+def test_eval_cache_persists_and_never_repeats(tmp_path):
+    calls = []
+
+    def evaluate(x):
+        calls.append(tuple(x))
+        return fake_result(x)
+
+    designs = [FEASIBLE, FEASIBLE + np.eye(7)[0]]
+    cache = EvalCache(tmp_path / "e.db", workers=1)
+    first, n1 = cache.evaluate_many("bp1", designs, evaluate)
+    again, n2 = EvalCache(tmp_path / "e.db", workers=1).evaluate_many("bp1", designs, evaluate)
+    assert (n1, n2) == (2, 0) and len(calls) == 2
+    assert [r["mpg_combined"] for r in again] == [r["mpg_combined"] for r in first]
+    # Another architecture is another key.
+    _, n3 = cache.evaluate_many("bp2", designs[:1], evaluate)
+    assert n3 == 1
+
+
+def _evaluate_many(counter):
+    def run(xs):
+        counter.extend(xs)
+        return [fake_result(x) for x in xs], len(xs)
+
+    return run
+
+
+def test_refine_full_poll_reaches_the_grid_optimum():
+    seen = []
+    x0 = from_unit(np.zeros(7))
+    res = refine(x0, fake_result(x0), 0.0, _evaluate_many(seen), budget=200, per_poll=14)
+    # Steps 0.2, 0.1, ... put U_STAR on the search grid: the search must land on it.
+    np.testing.assert_allclose(to_unit(res.x), U_STAR, atol=1e-9)
+    assert res.j == pytest.approx(-60.0)
+    assert res.n_true == len(seen) <= 200
+
+
+def test_refine_respects_budget_improves_and_skips_static_violations():
+    seen = []
+    x0 = FEASIBLE  # the start must itself meet the static constraints
+    j0 = true_j(fake_result(x0), 1.0)
+
+    def feasible(x):
+        return not evaluate_static(x)["violations"]
+
+    def predict(xs):  # an exact 'surrogate' ranks the best poll points first
+        return np.array([fake_result(x)["mpg_combined"] for x in xs])
+
+    res = refine(x0, fake_result(x0), 1.0, _evaluate_many(seen), predict, feasible, budget=7)
+    assert res.n_true == len(seen) <= 7
+    assert res.j < j0
+    assert all(feasible(x) for x in seen)
+    js = [min(h["j"]) for h in res.history if h["moved"]]
+    assert js == sorted(js, reverse=True)  # every move strictly improves the true J
+
+
+def test_refine_rejects_bad_arguments():
+    with pytest.raises(ConfigError, match="budget"):
+        refine(FEASIBLE, fake_result(FEASIBLE), 1.0, _evaluate_many([]), budget=-1)
+    with pytest.raises(ConfigError, match="min_step"):
+        refine(FEASIBLE, fake_result(FEASIBLE), 1.0, _evaluate_many([]), step=0.01)
+
+
+def test_starts_for_takes_the_least_j_designs_first():
+    x = np.array([FEASIBLE, FEASIBLE + 1.0, FEASIBLE + 2.0])
+    j = np.array([0.0, -2.0, np.inf])
+    starts = starts_for(x, j, n_best=5, n_lhs=2, seed=0)
+    np.testing.assert_array_equal(starts[:2], x[[1, 0]])  # the infeasible one is not a start
+    assert starts.shape == (4, 7)
+
+
+def test_seed_optima_match_the_printed_j_c():
+    # Tables 4.9, A.1-A.4 print J_c beside each design; ours agree to the seed's rounding.
+    for s in SEED_OPTIMA.values():
+        assert float(component_cost(np.array(s["x"]))[0]) == pytest.approx(s["j_c"], abs=0.03)
+    assert set(SEED_OPTIMA) == {(a, al) for a in fig47.ARCHITECTURES for al in fig47.ALPHAS}
+
+
+def test_table_and_figure(tmp_path):
+    r = fake_result(FEASIBLE)
+    row = fig47.summary_row("bp1", 1.0, r, FEASIBLE)
+    row.update(surrogate_mpg_combined=59.0, n_true={"sweep_ecms": 30, "check": 1, "refine": 8})
+    text = markdown_table([row])
+    assert "| bp1, 1 |" in text and "30+1+8" in text
+    assert "64.42 | 18.60 | -45.82 |" in text  # the seed's -J_f, J_c and J = J_f + J_c
+    png = figure([row], tmp_path / "f.png")
+    assert png.stat().st_size > 5_000
