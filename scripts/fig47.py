@@ -1,0 +1,189 @@
+"""Regenerate Fig. 4.7 / Tables 4.9, A.1-A.4: optimal designs of every architecture.
+
+    PYTHONPATH=. nice -n 10 python scripts/fig47.py --n 128 --budget 12 \
+        --work results/fig47 --out docs/results/design
+
+Resumable: the sweeps are SQLite stores (hevgym.design.sweep) and every other true
+evaluation is cached in ``<work>/evals.db``; re-running the same command repeats nothing.
+``--report-only`` rebuilds the table and figure from the stores. The method is described in
+:mod:`hevgym.design.fig47`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hevgym.design import surrogate as sg
+from hevgym.design.costs import combined_mpg
+from hevgym.design.evaluator import evaluate_static
+from hevgym.design.fig47 import (
+    ALPHAS,
+    ARCHITECTURES,
+    EvalCache,
+    ScreenedEvaluator,
+    refine,
+    starts_for,
+    summary_row,
+    true_j,
+)
+from hevgym.design.fig47_report import figure, markdown_table
+from hevgym.design.optimize import optimise
+from hevgym.design.sweep import load_results, run_sweep
+
+
+def _sizes(text: str) -> dict[str, int]:
+    """``"96"`` or ``"96,eecvt=128"``: sweep size per architecture (``"*"``: default)."""
+    out: dict[str, int] = {"*": 96}
+    for part in text.split(","):
+        name, _, value = part.rpartition("=")
+        if name and name not in ARCHITECTURES:
+            raise argparse.ArgumentTypeError(f"--n: unknown architecture {name!r}")
+        out[name or "*"] = int(value)
+    return out
+
+
+def _sweep_rows(db: Path) -> tuple[np.ndarray, list[dict], int]:
+    rows = load_results(db)
+    ok = rows["feasible"] & np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
+    n_ecms = int(sum(not str(e or "").startswith("not run") for e in rows["error"]))
+    results = [
+        {
+            "feasible": True,
+            "violations": [],
+            "mpg_udds": float(rows["mpg_udds"][i]),
+            "mpg_hwfet": float(rows["mpg_hwfet"][i]),
+            "mpg_combined": float(rows["mpg_combined"][i]),
+            "j_c": float(rows["j_c"][i]),
+        }
+        for i in np.flatnonzero(ok)
+    ]
+    return rows["x"][ok], results, n_ecms
+
+
+def _fit(x: np.ndarray, results: list[dict], seed: int) -> tuple[dict, dict]:
+    models, info = {}, {}
+    for key in ("mpg_udds", "mpg_hwfet"):
+        y = np.array([r[key] for r in results])
+        searched, res, _ = sg.search_orders(x, y, seed=seed)
+        # The orders come from the 80/20 search; the model used is refitted on all designs.
+        models[key] = sg.PolynomialSurrogate.fit(x, y, searched.orders)
+        info[key] = {
+            "orders": list(searched.orders),
+            "n_terms": searched.n_terms,
+            "validation_residual": res,
+        }
+    return models, info
+
+
+def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> list[dict]:
+    db = Path(args.work) / f"sweep_{arch}.db"
+    t0 = time.perf_counter()
+    n = args.n.get(arch, args.n["*"])
+    summary = run_sweep(
+        n, args.seed, db, ScreenedEvaluator(arch), workers=args.workers, progress=False
+    )
+    x_ok, res_ok, n_ecms = _sweep_rows(db)
+    print(f"[{arch}] sweep: {summary['n_done']} designs, {n_ecms} ECMS-evaluated, "
+          f"{len(res_ok)} feasible, {summary['wall_s']:.0f} s", flush=True)  # fmt: skip
+    models, fit_info = _fit(x_ok, res_ok, args.seed)
+
+    def predict(x):
+        return models["mpg_udds"].predict(x), models["mpg_hwfet"].predict(x)
+
+    def predict_comb(x):
+        return combined_mpg(*predict(x))
+
+    def feasible_static(x):
+        return not evaluate_static(x)["violations"]
+
+    def evaluate_many(xs):
+        return cache.evaluate_many(arch, xs)
+
+    rows = []
+    for alpha in args.alpha:
+        j_swept = np.array([true_j(r, alpha) for r in res_ok])
+        starts = starts_for(x_ok, j_swept, 3, args.starts, args.seed)
+        opt = optimise(predict, alpha, starts, with_deviation=False)
+        (checked,), _ = evaluate_many([opt.x])
+        k = int(np.argmin(j_swept))
+        candidates = [(x_ok[k], res_ok[k], "sweep"), (opt.x, checked, "surrogate optimum")]
+        x0, r0, origin = min(candidates, key=lambda c: true_j(c[1], alpha))
+        ref = refine(
+            x0, r0, alpha, evaluate_many, predict_comb, feasible_static, budget=args.budget
+        )
+        row = summary_row(arch, alpha, ref.result, ref.x)
+        row.update(
+            surrogate_mpg_combined=float(predict_comb(ref.x[None])[0]),
+            refined_from=origin,
+            best_swept={**summary_row(arch, alpha, res_ok[k], x_ok[k])},
+            surrogate_optimum={
+                **summary_row(arch, alpha, checked, opt.x),
+                "predicted_mpg_combined": float(combined_mpg(opt.mpg_urban, opt.mpg_highway)),
+                "error": checked.get("error"),
+            },
+            n_true={
+                "sweep_ecms": n_ecms,
+                "check": 1,
+                "refine": len([p for h in ref.history for p in h["polled"]]),
+            },
+            refine_history=ref.history,
+            surrogate=fit_info,
+            n_sweep=n,
+            n_sweep_feasible=len(res_ok),
+        )
+        row["n_true"]["total"] = sum(row["n_true"].values())
+        rows.append(row)
+        print(f"[{arch}] alpha={alpha:g}: J {row['j']:.3f}, mpg {row['mpg_combined']}, "
+              f"J_c {row['j_c']:.2f}, from {origin}; surrogate optimum "
+              f"pred {row['surrogate_optimum']['predicted_mpg_combined']:.2f} true "
+              f"{checked.get('mpg_combined')}; refine evals {row['n_true']['refine']} "
+              f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--n", type=_sizes, default=_sizes("96"),
+        help="LHS designs per architecture: N, or ARCH=N,... with a default N first",
+    )  # fmt: skip
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--budget", type=int, default=12, help="refinement true evals per case")
+    p.add_argument("--starts", type=int, default=5, help="extra LHS starts for SLSQP")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--alpha", type=float, nargs="+", default=list(ALPHAS))
+    p.add_argument("--arch", nargs="+", default=list(ARCHITECTURES), choices=ARCHITECTURES)
+    p.add_argument("--work", default="results/fig47", help="SQLite stores")
+    p.add_argument("--out", default="docs/results/design", help="fig47.json/.md/.png")
+    args = p.parse_args(argv)
+    args.n_text = ",".join(f"{k}={v}" if k != "*" else str(v) for k, v in args.n.items())
+    work, out = Path(args.work), Path(args.out)
+    work.mkdir(parents=True, exist_ok=True)
+    out.mkdir(parents=True, exist_ok=True)
+    cache = EvalCache(work / "evals.db", workers=args.workers)
+    path = out / "fig47.json"
+    done = json.loads(path.read_text())["rows"] if path.exists() else []
+    try:
+        for arch in args.arch:
+            rows = run_architecture(arch, args, cache)
+            done = [r for r in done if r["architecture"] != arch] + rows
+            done.sort(key=lambda r: (ARCHITECTURES.index(r["architecture"]), r["alpha"]))
+            command = "PYTHONPATH=. nice -n 10 python scripts/fig47.py " + " ".join(
+                [f"--n {args.n_text}", f"--seed {args.seed}", f"--budget {args.budget}",
+                 f"--starts {args.starts}", f"--work {args.work}", f"--out {args.out}"]
+            )  # fmt: skip
+            path.write_text(json.dumps({"command": command, "rows": done}, indent=1))
+            (out / "fig47.md").write_text(markdown_table(done))
+            figure(done, out / "fig47.png")
+    finally:
+        cache.close()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
