@@ -1,7 +1,7 @@
 """Regenerate Fig. 4.7 / Tables 4.9, A.1-A.4: optimal designs of every architecture.
 
-    PYTHONPATH=. nice -n 10 python scripts/fig47.py --n 128 --budget 12 \
-        --work results/fig47 --out docs/results/design
+    PYTHONPATH=. nice -n 10 python scripts/fig47.py --n 32,eecvt=128 --budget 0,eecvt=6 \
+        --timeout 240 --work results/fig47 --out docs/results/design
 
 Resumable: the sweeps are SQLite stores (hevgym.design.sweep) and every other true
 evaluation is cached in ``<work>/evals.db``; re-running the same command repeats nothing.
@@ -34,23 +34,31 @@ from hevgym.design.fig47 import (
 from hevgym.design.fig47_report import figure, markdown_table
 from hevgym.design.optimize import optimise
 from hevgym.design.sweep import load_results, run_sweep
+from hevgym.errors import ConfigError
 
 
 def _sizes(text: str) -> dict[str, int]:
-    """``"96"`` or ``"96,eecvt=128"``: sweep size per architecture (``"*"``: default)."""
-    out: dict[str, int] = {"*": 96}
+    """``"96"`` or ``"96,eecvt=128"``: a count per architecture (``"*"``: the others)."""
+    out: dict[str, int] = {}
     for part in text.split(","):
         name, _, value = part.rpartition("=")
         if name and name not in ARCHITECTURES:
             raise argparse.ArgumentTypeError(f"--n: unknown architecture {name!r}")
         out[name or "*"] = int(value)
+    if "*" not in out:
+        raise argparse.ArgumentTypeError(f"{text!r}: give a default count first, e.g. 32,eecvt=128")
     return out
 
 
-def _sweep_rows(db: Path) -> tuple[np.ndarray, list[dict], int]:
+def _text(sizes: dict[str, int]) -> str:
+    return ",".join(str(v) if k == "*" else f"{k}={v}" for k, v in sizes.items())
+
+
+def _sweep_rows(db: Path) -> tuple[np.ndarray, list[dict], int, int]:
     rows = load_results(db)
     ok = rows["feasible"] & np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
     n_ecms = int(sum(not str(e or "").startswith("not run") for e in rows["error"]))
+    n_timeout = int(sum(str(e or "").startswith("timeout") for e in rows["error"]))
     results = [
         {
             "feasible": True,
@@ -62,7 +70,7 @@ def _sweep_rows(db: Path) -> tuple[np.ndarray, list[dict], int]:
         }
         for i in np.flatnonzero(ok)
     ]
-    return rows["x"][ok], results, n_ecms
+    return rows["x"][ok], results, n_ecms, n_timeout
 
 
 def _fit(x: np.ndarray, results: list[dict], seed: int) -> tuple[dict, dict]:
@@ -84,10 +92,18 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
     db = Path(args.work) / f"sweep_{arch}.db"
     t0 = time.perf_counter()
     n = args.n.get(arch, args.n["*"])
+    budget = args.budget.get(arch, args.budget["*"])
     summary = run_sweep(
-        n, args.seed, db, ScreenedEvaluator(arch), workers=args.workers, progress=False
+        n,
+        args.seed,
+        db,
+        ScreenedEvaluator(arch, args.timeout),
+        workers=args.workers,
+        progress=False,
     )
-    x_ok, res_ok, n_ecms = _sweep_rows(db)
+    x_ok, res_ok, n_ecms, n_timeout = _sweep_rows(db)
+    if len(res_ok) < 3:
+        raise ConfigError(f"{arch}: {len(res_ok)} feasible swept designs; sweep more (--n)")
     print(f"[{arch}] sweep: {summary['n_done']} designs, {n_ecms} ECMS-evaluated, "
           f"{len(res_ok)} feasible, {summary['wall_s']:.0f} s", flush=True)  # fmt: skip
     models, fit_info = _fit(x_ok, res_ok, args.seed)
@@ -113,9 +129,7 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
         k = int(np.argmin(j_swept))
         candidates = [(x_ok[k], res_ok[k], "sweep"), (opt.x, checked, "surrogate optimum")]
         x0, r0, origin = min(candidates, key=lambda c: true_j(c[1], alpha))
-        ref = refine(
-            x0, r0, alpha, evaluate_many, predict_comb, feasible_static, budget=args.budget
-        )
+        ref = refine(x0, r0, alpha, evaluate_many, predict_comb, feasible_static, budget=budget)
         row = summary_row(arch, alpha, ref.result, ref.x)
         row.update(
             surrogate_mpg_combined=float(predict_comb(ref.x[None])[0]),
@@ -135,6 +149,7 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
             surrogate=fit_info,
             n_sweep=n,
             n_sweep_feasible=len(res_ok),
+            n_sweep_timeout=n_timeout,
         )
         row["n_true"]["total"] = sum(row["n_true"].values())
         rows.append(row)
@@ -149,33 +164,41 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
-        "--n", type=_sizes, default=_sizes("96"),
+        "--n", type=_sizes, default=_sizes("32,eecvt=128"),
         help="LHS designs per architecture: N, or ARCH=N,... with a default N first",
     )  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--budget", type=int, default=12, help="refinement true evals per case")
+    p.add_argument(
+        "--budget", type=_sizes, default=_sizes("6"),
+        help="refinement true evals per case: N, or N,ARCH=N,...",
+    )  # fmt: skip
     p.add_argument("--starts", type=int, default=5, help="extra LHS starts for SLSQP")
     p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--timeout", type=float, default=240.0, help="wall s per evaluation")
     p.add_argument("--alpha", type=float, nargs="+", default=list(ALPHAS))
     p.add_argument("--arch", nargs="+", default=list(ARCHITECTURES), choices=ARCHITECTURES)
     p.add_argument("--work", default="results/fig47", help="SQLite stores")
     p.add_argument("--out", default="docs/results/design", help="fig47.json/.md/.png")
     args = p.parse_args(argv)
-    args.n_text = ",".join(f"{k}={v}" if k != "*" else str(v) for k, v in args.n.items())
     work, out = Path(args.work), Path(args.out)
     work.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
-    cache = EvalCache(work / "evals.db", workers=args.workers)
+    cache = EvalCache(work / "evals.db", workers=args.workers, timeout_s=args.timeout)
     path = out / "fig47.json"
     done = json.loads(path.read_text())["rows"] if path.exists() else []
     try:
         for arch in args.arch:
-            rows = run_architecture(arch, args, cache)
+            try:
+                rows = run_architecture(arch, args, cache)
+            except ConfigError as exc:  # one architecture failing leaves the others to run
+                print(f"[{arch}] not done: {exc}", flush=True)
+                continue
             done = [r for r in done if r["architecture"] != arch] + rows
             done.sort(key=lambda r: (ARCHITECTURES.index(r["architecture"]), r["alpha"]))
             command = "PYTHONPATH=. nice -n 10 python scripts/fig47.py " + " ".join(
-                [f"--n {args.n_text}", f"--seed {args.seed}", f"--budget {args.budget}",
-                 f"--starts {args.starts}", f"--work {args.work}", f"--out {args.out}"]
+                [f"--n {_text(args.n)}", f"--seed {args.seed}", f"--budget {_text(args.budget)}",
+                 f"--starts {args.starts}", f"--timeout {args.timeout:g}",
+                 f"--work {args.work}", f"--out {args.out}"]
             )  # fmt: skip
             path.write_text(json.dumps({"command": command, "rows": done}, indent=1))
             (out / "fig47.md").write_text(markdown_table(done))

@@ -76,26 +76,53 @@ def true_j(result: dict[str, Any], alpha: float) -> float:
     return -float(result["mpg_combined"]) + alpha * float(result["j_c"])
 
 
+class EvaluationTimeout(Exception):
+    """An evaluation ran past its wall-clock limit."""
+
+
+def _on_alarm(signum, frame):
+    raise EvaluationTimeout
+
+
 @dataclass(frozen=True)
 class ScreenedEvaluator:
     """True ECMS for designs that meet Table 4.7's static constraints, none for the rest.
 
     Picklable (a sweep runs it in worker processes). A design that violates a static
     constraint can never be an optimum, so its ECMS run is skipped: the row keeps its
-    violations and J_c, no MPG, and ``error`` says why it was not run.
+    violations and J_c, no MPG, and ``error`` says why it was not run. With ``timeout_s``
+    an evaluation still running after that wall time is stopped (SIGALRM, so only in a
+    process's main thread) and reported as not finished: no MPG, ``error`` says so.
+    Designs near the small-component corner can make the equivalence-factor search
+    retry for minutes; the limit keeps a study's wall time bounded.
     """
 
     architecture: str = "eecvt"
+    timeout_s: float | None = None
 
     def __call__(self, x: np.ndarray) -> dict[str, Any]:
+        import signal
+
         from hevgym.design.evaluator import evaluate_design, evaluate_static
 
         static = evaluate_static(x)
+        static["architecture"] = self.architecture
         if static["violations"]:
-            static["architecture"] = self.architecture
             static["error"] = "not run: violates " + ", ".join(static["violations"])
             return static
-        return evaluate_design(x, architecture=self.architecture)
+        if not self.timeout_s:
+            return evaluate_design(x, architecture=self.architecture)
+        previous = signal.signal(signal.SIGALRM, _on_alarm)
+        signal.setitimer(signal.ITIMER_REAL, float(self.timeout_s))
+        try:
+            return evaluate_design(x, architecture=self.architecture)
+        except EvaluationTimeout:
+            static.update(feasible=False, wall_s=float(self.timeout_s))
+            static["error"] = f"timeout: ECMS evaluation not finished in {self.timeout_s:g} s"
+            return static
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0.0)
+            signal.signal(signal.SIGALRM, previous)
 
 
 def _key(x: np.ndarray) -> str:
@@ -109,9 +136,10 @@ class EvalCache:
     each result as it arrives, so a restarted study repeats none of them.
     """
 
-    def __init__(self, path: str | Path, workers: int = 2):
+    def __init__(self, path: str | Path, workers: int = 2, timeout_s: float | None = None):
         self.path = Path(path)
         self.workers = int(workers)
+        self.timeout_s = timeout_s
         self._pool: ProcessPoolExecutor | None = None
         con = sqlite3.connect(self.path)
         con.execute(
@@ -151,7 +179,7 @@ class EvalCache:
         evaluate: Callable[[np.ndarray], dict[str, Any]] | None = None,
     ) -> tuple[list[dict[str, Any]], int]:
         """Results of ``designs`` (cached or new) and how many were evaluated now."""
-        evaluate = evaluate or ScreenedEvaluator(architecture)
+        evaluate = evaluate or ScreenedEvaluator(architecture, self.timeout_s)
         results: list[dict[str, Any] | None] = [self.get(architecture, x) for x in designs]
         todo = [i for i, r in enumerate(results) if r is None]
         if len(todo) > 1 and self.workers > 1:

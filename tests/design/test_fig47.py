@@ -153,3 +153,21 @@ def test_table_and_figure(tmp_path):
     assert "64.42 | 18.60 | -45.82 |" in text  # the seed's -J_f, J_c and J = J_f + J_c
     png = figure([row], tmp_path / "f.png")
     assert png.stat().st_size > 5_000
+
+
+def test_screened_evaluator_timeout_reports_not_finished(monkeypatch):
+    import time
+
+    def slow(x, architecture="eecvt"):
+        time.sleep(5.0)
+        return fake_result(np.asarray(x))
+
+    monkeypatch.setattr("hevgym.design.evaluator.evaluate_design", slow)
+    start = time.perf_counter()
+    out = ScreenedEvaluator("bp3", timeout_s=0.3)(FEASIBLE)
+    assert time.perf_counter() - start < 2.0
+    assert out["error"].startswith("timeout") and out["mpg_combined"] is None
+    assert not out["feasible"] and true_j(out, 1.0) == float("inf")
+    # Without a limit the same evaluator waits for the answer.
+    monkeypatch.setattr("hevgym.design.evaluator.evaluate_design", lambda x, architecture: {})
+    assert ScreenedEvaluator("bp3")(FEASIBLE) == {}
