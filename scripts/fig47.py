@@ -26,6 +26,7 @@ from hevgym.design.fig47 import (
     ARCHITECTURES,
     EvalCache,
     ScreenedEvaluator,
+    pull_inside,
     refine,
     starts_for,
     summary_row,
@@ -125,9 +126,10 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
         j_swept = np.array([true_j(r, alpha) for r in res_ok])
         starts = starts_for(x_ok, j_swept, 3, args.starts, args.seed)
         opt = optimise(predict, alpha, starts, with_deviation=False)
-        (checked,), _ = evaluate_many([opt.x])
         k = int(np.argmin(j_swept))
-        candidates = [(x_ok[k], res_ok[k], "sweep"), (opt.x, checked, "surrogate optimum")]
+        x_opt = pull_inside(opt.x, x_ok[k], feasible_static)
+        (checked,), _ = evaluate_many([x_opt])
+        candidates = [(x_ok[k], res_ok[k], "sweep"), (x_opt, checked, "surrogate optimum")]
         x0, r0, origin = min(candidates, key=lambda c: true_j(c[1], alpha))
         ref = refine(x0, r0, alpha, evaluate_many, predict_comb, feasible_static, budget=budget)
         row = summary_row(arch, alpha, ref.result, ref.x)
@@ -136,8 +138,8 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
             refined_from=origin,
             best_swept={**summary_row(arch, alpha, res_ok[k], x_ok[k])},
             surrogate_optimum={
-                **summary_row(arch, alpha, checked, opt.x),
-                "predicted_mpg_combined": float(combined_mpg(opt.mpg_urban, opt.mpg_highway)),
+                **summary_row(arch, alpha, checked, x_opt),
+                "predicted_mpg_combined": float(predict_comb(x_opt[None])[0]),
                 "error": checked.get("error"),
             },
             n_true={

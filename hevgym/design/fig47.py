@@ -287,6 +287,30 @@ def refine(
     return RefineResult(x_best, best, j_best, n_true, history)
 
 
+def pull_inside(
+    x: np.ndarray, x_inside: np.ndarray, feasible: Callable[[np.ndarray], bool], iters: int = 40
+) -> np.ndarray:
+    """The point nearest ``x`` on the segment to ``x_inside`` that is ``feasible``.
+
+    SLSQP accepts constraint violations of ~1e-7 at active constraints; a design that
+    violates a static constraint by that little is still rejected by the evaluator and
+    blocks the compass search. Bisection on the segment (``x_inside`` must be feasible).
+    """
+    x, x_inside = np.asarray(x, dtype=float), np.asarray(x_inside, dtype=float)
+    if feasible(x):
+        return x
+    if not feasible(x_inside):
+        raise ConfigError("pull_inside: x_inside must itself be feasible")
+    lo, hi = 0.0, 1.0  # infeasible at lo, feasible at hi
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        if feasible(x + mid * (x_inside - x)):
+            hi = mid
+        else:
+            lo = mid
+    return x + hi * (x_inside - x)
+
+
 def starts_for(x_swept: np.ndarray, j_swept: np.ndarray, n_best: int, n_lhs: int, seed: int):
     """SLSQP starts: the ``n_best`` swept designs of least true J, then ``n_lhs`` LHS."""
     order = np.argsort(j_swept, kind="stable")

@@ -12,6 +12,7 @@ from hevgym.design.fig47 import (
     SEED_OPTIMA,
     EvalCache,
     ScreenedEvaluator,
+    pull_inside,
     refine,
     starts_for,
     true_j,
@@ -171,3 +172,18 @@ def test_screened_evaluator_timeout_reports_not_finished(monkeypatch):
     # Without a limit the same evaluator waits for the answer.
     monkeypatch.setattr("hevgym.design.evaluator.evaluate_design", lambda x, architecture: {})
     assert ScreenedEvaluator("bp3")(FEASIBLE) == {}
+
+
+def test_pull_inside_moves_a_hair_into_the_feasible_set():
+    def feasible(x):
+        return not evaluate_static(x)["violations"]
+
+    # 0.45 T_Br <= V_b is active at T_Br = 222.2222 N·m with V_b = 100 V; SLSQP leaves ~1e-7.
+    x = np.array([20.0, 163.68, 20.0, 222.2222224, 3.0, 100.0, 5.0])
+    assert evaluate_static(x)["violations"] == ["b_voltage"]
+    inside = pull_inside(x, FEASIBLE, feasible)
+    assert feasible(inside)
+    assert np.max(np.abs(inside - x)) < 1e-6 * np.max(np.abs(FEASIBLE - x))
+    np.testing.assert_array_equal(pull_inside(FEASIBLE, x, feasible), FEASIBLE)
+    with pytest.raises(ConfigError, match="x_inside"):
+        pull_inside(x, x, feasible)
