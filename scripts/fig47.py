@@ -32,7 +32,7 @@ from hevgym.design.fig47 import (
     summary_row,
     true_j,
 )
-from hevgym.design.fig47_report import figure, markdown_table
+from hevgym.design.fig47_report import figure, front_summary, front_table, markdown_table
 from hevgym.design.optimize import optimise
 from hevgym.design.sweep import load_results, run_sweep
 from hevgym.errors import ConfigError
@@ -163,6 +163,19 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
     return rows
 
 
+def _write_report(rows: list[dict], work: Path, out: Path) -> None:
+    fronts = {}
+    for arch in dict.fromkeys(r["architecture"] for r in rows):
+        _, res, _, _ = _sweep_rows(work / f"sweep_{arch}.db")
+        jc = np.array([r["j_c"] for r in res])
+        mpg = np.array([r["mpg_combined"] for r in res])
+        fronts[arch] = {"n_feasible": len(res), **front_summary(jc, mpg)}
+    (out / "fig47.md").write_text(
+        markdown_table(rows) + "\nPareto fronts of the sweeps:\n\n" + front_table(fronts)
+    )
+    figure(rows, out / "fig47.png")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
@@ -181,13 +194,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--arch", nargs="+", default=list(ARCHITECTURES), choices=ARCHITECTURES)
     p.add_argument("--work", default="results/fig47", help="SQLite stores")
     p.add_argument("--out", default="docs/results/design", help="fig47.json/.md/.png")
+    p.add_argument("--report-only", action="store_true", help="rebuild table and figure")
     args = p.parse_args(argv)
     work, out = Path(args.work), Path(args.out)
     work.mkdir(parents=True, exist_ok=True)
     out.mkdir(parents=True, exist_ok=True)
-    cache = EvalCache(work / "evals.db", workers=args.workers, timeout_s=args.timeout)
     path = out / "fig47.json"
     done = json.loads(path.read_text())["rows"] if path.exists() else []
+    if args.report_only:
+        _write_report(done, work, out)
+        return 0
+    cache = EvalCache(work / "evals.db", workers=args.workers, timeout_s=args.timeout)
     try:
         for arch in args.arch:
             try:
@@ -203,8 +220,7 @@ def main(argv: list[str] | None = None) -> int:
                  f"--work {args.work}", f"--out {args.out}"]
             )  # fmt: skip
             path.write_text(json.dumps({"command": command, "rows": done}, indent=1))
-            (out / "fig47.md").write_text(markdown_table(done))
-            figure(done, out / "fig47.png")
+            _write_report(done, work, out)
     finally:
         cache.close()
     return 0

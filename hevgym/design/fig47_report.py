@@ -5,7 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from hevgym.design.fig47 import ARCHITECTURES, SEED_OPTIMA
+from hevgym.design.pareto import pareto_mask
 
 _COLOURS = dict(
     zip(ARCHITECTURES, ("k", "tab:blue", "tab:orange", "tab:green", "tab:red"), strict=True)
@@ -44,6 +47,45 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
             f"| {_f(seed and seed['mpg'])} | {_f(seed and seed['j_c'])} "
             f"| {_f(seed and -seed['mpg'] + r['alpha'] * seed['j_c'])} |"
         )
+    return head + "\n".join(lines) + "\n"
+
+
+def front_summary(j_c: np.ndarray, mpg: np.ndarray) -> dict[str, float]:
+    """Pareto front (Fig. 4.3/4.6) of swept feasible designs in (J_f = -mpg, J_c).
+
+    ``slope`` is the fuel economy the front gains per unit of J_c between its cheapest and
+    its most economical design [mpg]: the weighted sum J = J_f + alpha J_c picks the cheap
+    end of a (convex) front whenever alpha exceeds the front's steepest slope.
+    """
+    j_c, mpg = np.asarray(j_c, dtype=float), np.asarray(mpg, dtype=float)
+    mask = pareto_mask(np.column_stack([-mpg, j_c]))
+    fj, fm = j_c[mask], mpg[mask]
+    order = np.argsort(fj)
+    fj, fm = fj[order], fm[order]
+    slopes = np.diff(fm) / np.diff(fj) if fj.size > 1 else np.array([0.0])
+    return {
+        "n_front": int(mask.sum()),
+        "j_c_min": float(fj[0]),
+        "j_c_max": float(fj[-1]),
+        "mpg_at_j_c_min": float(fm[0]),
+        "mpg_max": float(fm[-1]),
+        "slope": float((fm[-1] - fm[0]) / (fj[-1] - fj[0])) if fj.size > 1 else 0.0,
+        "steepest_slope": float(np.max(slopes)),
+    }
+
+
+def front_table(fronts: dict[str, dict[str, float]]) -> str:
+    """Markdown table of :func:`front_summary` per architecture."""
+    head = (
+        "| arch | feasible swept | Pareto designs | J_c range | mpg at cheapest | best mpg "
+        "| mpg per unit J_c (end to end / steepest) |\n|" + "---|" * 7 + "\n"
+    )
+    lines = [
+        f"| {a} | {f.get('n_feasible', '-')} | {f['n_front']} | {f['j_c_min']:.2f}-"
+        f"{f['j_c_max']:.2f} | {f['mpg_at_j_c_min']:.2f} | {f['mpg_max']:.2f} "
+        f"| {f['slope']:.2f} / {f['steepest_slope']:.2f} |"
+        for a, f in fronts.items()
+    ]
     return head + "\n".join(lines) + "\n"
 
 

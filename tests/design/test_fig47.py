@@ -17,7 +17,7 @@ from hevgym.design.fig47 import (
     starts_for,
     true_j,
 )
-from hevgym.design.fig47_report import figure, markdown_table
+from hevgym.design.fig47_report import figure, front_summary, front_table, markdown_table
 from hevgym.design.space import from_unit, to_unit
 from hevgym.errors import ConfigError
 
@@ -187,3 +187,15 @@ def test_pull_inside_moves_a_hair_into_the_feasible_set():
     np.testing.assert_array_equal(pull_inside(FEASIBLE, x, feasible), FEASIBLE)
     with pytest.raises(ConfigError, match="x_inside"):
         pull_inside(x, x, feasible)
+
+
+def test_front_summary_slopes_of_a_known_front():
+    # Front (J_c, mpg): (7, 50), (10, 56), (20, 58); (12, 55) is dominated by (10, 56).
+    jc = np.array([7.0, 10.0, 12.0, 20.0])
+    mpg = np.array([50.0, 56.0, 55.0, 58.0])
+    f = front_summary(jc, mpg)
+    assert f["n_front"] == 3
+    assert (f["j_c_min"], f["j_c_max"], f["mpg_at_j_c_min"], f["mpg_max"]) == (7, 20, 50, 58)
+    assert f["slope"] == pytest.approx(8.0 / 13.0)
+    assert f["steepest_slope"] == pytest.approx(2.0)
+    assert "| eecvt | - | 3 | 7.00-20.00 |" in front_table({"eecvt": f})
