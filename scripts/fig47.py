@@ -148,6 +148,8 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
                 "refine": len([p for h in ref.history for p in h["polled"]]),
             },
             refine_history=ref.history,
+            refine_stop="converged" if ref.converged else "budget",
+            refine_final_step=ref.final_step,
             surrogate=fit_info,
             n_sweep=n,
             n_sweep_feasible=len(res_ok),
@@ -156,7 +158,8 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
         row["n_true"]["total"] = sum(row["n_true"].values())
         rows.append(row)
         print(f"[{arch}] alpha={alpha:g}: J {row['j']:.3f}, mpg {row['mpg_combined']}, "
-              f"J_c {row['j_c']:.2f}, from {origin}; surrogate optimum "
+              f"J_c {row['j_c']:.2f}, from {origin}, refine {row['refine_stop']}; "
+              f"surrogate optimum "
               f"pred {row['surrogate_optimum']['predicted_mpg_combined']:.2f} true "
               f"{checked.get('mpg_combined')}; refine evals {row['n_true']['refine']} "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)  # fmt: skip

@@ -17,7 +17,11 @@ in four stages, every one of which is reported:
    known so far (swept or checked), in unit coordinates: each poll ranks the +/- steps
    along the seven axes by the surrogate's J (J_c is exact), drops those that violate the
    static constraints, evaluates the best ``per_poll`` and moves to the best improvement;
-   a poll without one halves the step. It stops at its evaluation budget.
+   a poll without one halves the step. It stops when the step falls below its smallest
+   value (``converged``: no evaluated poll point improved at the smallest step) or at its
+   evaluation budget, whichever comes first. With ``per_poll`` below the number of axis
+   steps, convergence is relative to the surrogate's ranking: the directions it ranked
+   worse were never evaluated.
 
 J is only ever reported from true ECMS; a design that cannot follow a trace or violates a
 constraint has no J (``inf``). Every true evaluation of stages 3-4 is cached in SQLite
@@ -126,7 +130,12 @@ class ScreenedEvaluator:
 
 
 def _key(x: np.ndarray) -> str:
-    return ",".join(f"{v:.6g}" for v in np.asarray(x, dtype=float))
+    """Exact cache key of a design: every float64 in hex, so distinct designs never share one.
+
+    A rounded key (e.g. 6 significant digits) lets two designs that differ below the
+    rounding, such as the surrogate optima of two weights, reuse each other's result.
+    """
+    return ",".join(float(v).hex() for v in np.asarray(x, dtype=np.float64))
 
 
 class EvalCache:
@@ -211,6 +220,8 @@ class RefineResult:
     j: float
     n_true: int
     history: list[dict[str, Any]] = field(default_factory=list)
+    converged: bool = False
+    final_step: float = float("nan")
 
 
 def refine(
@@ -284,7 +295,8 @@ def refine(
             x_best, best, j_best = polls[k], results[k], js[k]
         else:
             step /= 2.0
-    return RefineResult(x_best, best, j_best, n_true, history)
+    # Leaving the loop with step >= min_step means the budget ran out first.
+    return RefineResult(x_best, best, j_best, n_true, history, step < min_step, step)
 
 
 def pull_inside(

@@ -86,6 +86,27 @@ def test_eval_cache_persists_and_never_repeats(tmp_path):
     assert n3 == 1
 
 
+def test_eval_cache_keeps_designs_apart_below_six_significant_digits(tmp_path):
+    # Two designs equal to 6 significant digits (as the surrogate optima of two weights
+    # can be) are different designs: each gets its own evaluation, and each is found again.
+    calls = []
+
+    def evaluate(x):
+        calls.append(np.array(x))
+        return {**fake_result(x), "tag": len(calls)}
+
+    near = FEASIBLE * (1.0 + 1e-8)
+    assert f"{near[0]:.6g}" == f"{FEASIBLE[0]:.6g}"
+    cache = EvalCache(tmp_path / "e.db", workers=1)
+    (a,), na = cache.evaluate_many("eecvt", [FEASIBLE], evaluate)
+    (b,), nb = cache.evaluate_many("eecvt", [near], evaluate)
+    assert (na, nb) == (1, 1) and (a["tag"], b["tag"]) == (1, 2)
+    np.testing.assert_array_equal(calls[1], near)
+    assert cache.get("eecvt", near)["tag"] == 2
+    assert cache.get("eecvt", FEASIBLE.copy())["tag"] == 1
+    assert cache.get("eecvt", FEASIBLE * (1.0 + 1e-15)) is None
+
+
 def _evaluate_many(counter):
     def run(xs):
         counter.extend(xs)
@@ -102,6 +123,16 @@ def test_refine_full_poll_reaches_the_grid_optimum():
     np.testing.assert_allclose(to_unit(res.x), U_STAR, atol=1e-9)
     assert res.j == pytest.approx(-60.0)
     assert res.n_true == len(seen) <= 200
+
+
+def test_refine_says_whether_it_converged_or_ran_out_of_budget():
+    x0 = from_unit(np.zeros(7))
+    done = refine(x0, fake_result(x0), 0.0, _evaluate_many([]), budget=200, per_poll=14)
+    assert done.converged and done.final_step < 0.025 and done.n_true < 200
+    # The last poll before stopping found no improvement at the smallest step.
+    assert done.history[-1]["step"] == pytest.approx(0.025) and not done.history[-1]["moved"]
+    cut = refine(x0, fake_result(x0), 0.0, _evaluate_many([]), budget=4, per_poll=2)
+    assert not cut.converged and cut.n_true == 4 and cut.final_step >= 0.025
 
 
 def test_refine_respects_budget_improves_and_skips_static_violations():
