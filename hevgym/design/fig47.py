@@ -271,6 +271,10 @@ def refine(
             for sign in (1.0, -1.0):
                 u = u0.copy()
                 u[i] = np.clip(u[i] + sign * step, -1.0, 1.0)
+                if abs(u[i] - u0[i]) < 0.5 * step:
+                    # Clipped at a bound to (almost) nothing: a design at 1e-7 from the
+                    # bound (pull_inside) would spend a true evaluation on itself.
+                    continue
                 x = from_unit(u)
                 if _key(x) in tried or (statically_feasible and not statically_feasible(x)):
                     continue

@@ -135,6 +135,18 @@ def test_refine_says_whether_it_converged_or_ran_out_of_budget():
     assert not cut.converged and cut.n_true == 4 and cut.final_step >= 0.025
 
 
+def test_refine_never_polls_a_step_clipped_to_almost_nothing():
+    # A start a hair inside the upper bounds: every + step clips to ~1e-7 and is dropped.
+    seen = []
+    x0 = from_unit(np.full(7, 1.0 - 1e-7))
+    refine(x0, fake_result(x0), 0.0, _evaluate_many(seen), budget=2, per_poll=2)
+    assert len(seen) == 2  # one poll, from x0
+    for x in seen:
+        moved = to_unit(x) - to_unit(x0)
+        assert np.count_nonzero(np.abs(moved) > 1e-12) == 1
+        assert moved.min() == pytest.approx(-0.2)
+
+
 def test_refine_respects_budget_improves_and_skips_static_violations():
     seen = []
     x0 = FEASIBLE  # the start must itself meet the static constraints
