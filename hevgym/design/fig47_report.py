@@ -20,17 +20,26 @@ def _f(v: Any, fmt: str = ".2f") -> str:
     return "-" if v is None or v == float("inf") else format(float(v), fmt)
 
 
+def _stop(row: dict[str, Any]) -> str:
+    stop = row.get("refine_stop")
+    if stop is None:
+        return "-"
+    step = row.get("refine_final_step")
+    return stop if step is None else f"{stop} (step {float(step):.3g})"
+
+
 def markdown_table(rows: list[dict[str, Any]]) -> str:
     """The results table: our optimum per (architecture, alpha) beside the seed's.
 
     Columns: design (Table 4.1 units), true-ECMS UDDS / HWFET / combined MPG, J_c, J (Eq.
     4.3), the surrogate's combined MPG at that design, true evaluations (sweep + check +
-    refinement), and the seed's -J_f, J_c and J.
+    refinement), how the refinement stopped (``converged``: no evaluated poll improved at
+    the smallest step; ``budget``: out of evaluations first), and the seed's -J_f, J_c and J.
     """
     head = (
         "| arch, alpha | design (P_Ar, T_Ar, P_Br, T_Br, r_f, V_b, C_b) | UDDS | HWFET "
         "| combined | J_c | J | surrogate combined | true evals (sweep+check+refine) "
-        "| seed -J_f | seed J_c | seed J |\n|" + "---|" * 12 + "\n"
+        "| refinement stopped | seed -J_f | seed J_c | seed J |\n|" + "---|" * 13 + "\n"
     )
     lines = []
     for r in rows:
@@ -44,6 +53,7 @@ def markdown_table(rows: list[dict[str, Any]]) -> str:
             f"| {_f(r['mpg_hwfet'])} | {_f(r['mpg_combined'])} | {_f(r['j_c'])} "
             f"| {_f(r['j'])} | {_f(r.get('surrogate_mpg_combined'))} "
             f"| {n.get('sweep_ecms', '-')}+{n.get('check', '-')}+{n.get('refine', '-')} "
+            f"| {_stop(r)} "
             f"| {_f(seed and seed['mpg'])} | {_f(seed and seed['j_c'])} "
             f"| {_f(seed and -seed['mpg'] + r['alpha'] * seed['j_c'])} |"
         )

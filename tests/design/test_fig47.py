@@ -192,8 +192,10 @@ def test_table_and_figure(tmp_path):
     r = fake_result(FEASIBLE)
     row = fig47.summary_row("bp1", 1.0, r, FEASIBLE)
     row.update(surrogate_mpg_combined=59.0, n_true={"sweep_ecms": 30, "check": 1, "refine": 8})
-    text = markdown_table([row])
-    assert "| bp1, 1 |" in text and "30+1+8" in text
+    cut = {**row, "alpha": 2.0, "refine_stop": "budget", "refine_final_step": 0.05}
+    text = markdown_table([{**row, "refine_stop": "converged", "refine_final_step": 0.0125}, cut])
+    assert "| bp1, 1 |" in text and "30+1+8 | converged (step 0.0125) |" in text
+    assert "| bp1, 2 |" in text and "| budget (step 0.05) |" in text
     assert "64.42 | 18.60 | -45.82 |" in text  # the seed's -J_f, J_c and J = J_f + J_c
     png = figure([row], tmp_path / "f.png")
     assert png.stat().st_size > 5_000
