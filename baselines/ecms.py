@@ -288,13 +288,22 @@ def _sweep(pt, tr: _Trace, s, penalty, acts, soc0, traj, vtraj, cands=None):
         )
         act[sl], fuel[sl], err[sl], nxt[sl] = a, r.fuel_g, r.speed_error_mps, r.soc
         v_end[sl] = r.speed_mps
+    return (act, fuel, err, *_rebuilt(traj, vtraj, soc0, tr.v[0], nxt, v_end))
+
+
+def _rebuilt(traj, vtraj, soc0, v0, nxt, v_end):
+    """The SOC and speed trajectories one relaxation sweep implies.
+
+    Each step's SOC increment (``nxt - traj[:-1]``) is accumulated from ``soc0``; the
+    speeds are the steps' achieved end speeds after ``v0``.
+    """
     new = np.empty_like(traj)
     new[0] = soc0
     new[1:] = soc0 + np.cumsum(nxt - traj[:-1], axis=0)
     vnew = np.empty_like(vtraj)
-    vnew[0] = tr.v[0]
+    vnew[0] = v0
     vnew[1:] = v_end
-    return act, fuel, err, new, vnew
+    return new, vnew
 
 
 class _Candidates:
@@ -359,13 +368,7 @@ class _Candidates:
             act[sl], fuel[sl], err[sl], nxt[sl], v_end[sl] = self._rows(
                 sl, s, penalty, traj[:-1][sl], vtraj[:-1][sl]
             )
-        new = np.empty_like(traj)
-        new[0] = soc0
-        new[1:] = soc0 + np.cumsum(nxt - traj[:-1], axis=0)
-        vnew = np.empty_like(vtraj)
-        vnew[0] = tr.v[0]
-        vnew[1:] = v_end
-        return act, fuel, err, new, vnew
+        return (act, fuel, err, *_rebuilt(traj, vtraj, soc0, tr.v[0], nxt, v_end))
 
     def sequential(self, s, penalty, soc0) -> EcmsRun:
         """:func:`_sequential` over these candidates (the same run, step by step)."""
