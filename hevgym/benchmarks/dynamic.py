@@ -26,6 +26,15 @@ from hevgym.powertrain.dynamic import DynamicConfig, run_dynamic
 from hevgym.powertrain.dynamic_schedule import quasi_static_run
 
 
+def _sedan(ripple: bool):
+    """``sedan-ch3``, with the engine's torque ripple switched off when ``ripple`` is false."""
+    vehicle = preset("sedan-ch3")
+    if ripple:
+        return vehicle
+    eng = dataclasses.replace(vehicle.engine, ripple_first_fraction=0.0, ripple_second_fraction=0.0)
+    return vehicle.replace(engine=eng)
+
+
 def _detail_window(schedule, time_s) -> tuple[float, float] | None:
     on = np.asarray(schedule.engine_on, dtype=bool)
     for k in range(on.size - 3):
@@ -58,12 +67,7 @@ def compare(
     **config
         Fields of :class:`hevgym.powertrain.dynamic.DynamicConfig`.
     """
-    vehicle = preset("sedan-ch3")
-    if not ripple:
-        eng = dataclasses.replace(
-            vehicle.engine, ripple_first_fraction=0.0, ripple_second_fraction=0.0
-        )
-        vehicle = vehicle.replace(engine=eng)
+    vehicle = _sedan(ripple)
     cyc = cycles.load(cycle_name)
     s0 = vehicle.soc_initial if soc_initial is None else soc_initial
     qs = quasi_static_run(vehicle, cyc, s0)
@@ -144,12 +148,7 @@ def compare_rule(
     """
     from hevgym import metrics, sim
 
-    vehicle = preset("sedan-ch3")
-    if not ripple:
-        eng = dataclasses.replace(
-            vehicle.engine, ripple_first_fraction=0.0, ripple_second_fraction=0.0
-        )
-        vehicle = vehicle.replace(engine=eng)
+    vehicle = _sedan(ripple)
     cyc = cycles.load(cycle_name)
     s0 = vehicle.soc_initial if soc_initial is None else soc_initial
     qs = sim.simulate(vehicle, cyc, soc_initial=s0).summary()
