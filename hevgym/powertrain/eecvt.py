@@ -904,10 +904,12 @@ class EECVT:
         the test as well: the boundary is the larger of the two.
 
         Every element is checked with the bisection's own test: the result must pass and
-        a torque ``5e-10 hi`` above it fail (finer than 30 bisection steps' ``2^-30 hi``);
-        where the smallest bisection midpoint ``2^-30 hi`` already fails the result is 0,
-        as 30 steps give. Elements that fail the check (about 1 in 10^4 random states, at
-        round-off-sized margins the quadratics do not resolve) take the bisection.
+        a torque ``5e-10 hi`` above it fail (finer than 30 bisection steps' ``2^-30 hi``).
+        A candidate confirmed at or above the smallest bisection midpoint ``2^-30 hi`` is
+        the result (the test is monotone in T_E, so that midpoint passes too); otherwise,
+        where that midpoint fails, the result is 0, as 30 steps give. Elements confirmed by
+        neither (about 1 in 10^4 random states, at round-off-sized margins the quadratics
+        do not resolve) take the bisection.
         ``b_side`` is :meth:`_b_side` at ``sub[0]`` when the caller has it.
         """
         v = self.vehicle
@@ -951,27 +953,27 @@ class EECVT:
             first = hi * 2.0**-30
             probes = (cand, t + 4e-10 * hi, first)
             if one:
-                # The batch's verdict below, ``none | (ok0 & ~ok1 & in_range)``, with each
-                # test run only where it can change it: where the smallest midpoint fails
-                # the result is 0 whatever the others give; outside the range, or where
-                # the candidate fails, the bisection decides.
+                # The batch's verdict below, ``confirmed``, else 0 where the smallest
+                # midpoint fails, else the bisection, with each test run only where it can
+                # change it (a confirmed candidate needs no third test).
                 coeffs_b = (a_b, d_b)
-                if not self._derate_ok_one(first, sub, shaft, t_env_b, idle_b, coeffs_b):
-                    return np.float64(0.0), None
                 if (cand >= first) & (cand < hi):
                     ok0, *at_cand = self._derate_test(cand, sub, shaft, t_env_b, idle_b,
                                                       coeffs_b)  # fmt: skip
                     if ok0 and not self._derate_ok_one(probes[1], sub, shaft, t_env_b, idle_b,
                                                        coeffs_b):  # fmt: skip
                         return cand, at_cand
+                if not self._derate_ok_one(first, sub, shaft, t_env_b, idle_b, coeffs_b):
+                    return np.float64(0.0), None
             else:
                 ok = self._derate_ok(np.stack(probes, axis=1), [x[:, None] for x in sub],
                                      shaft[:, None], t_env_b[:, None], idle_b[:, None],
                                      (a_b[:, None], d_b[:, None]))  # fmt: skip
                 ok0, ok1, ok2 = ok[:, 0], ok[:, 1], ok[:, 2]
-                none = ~ok2
+                confirmed = ok0 & ~ok1 & (cand >= first) & (cand < hi)
+                none = ~ok2 & ~confirmed
                 cand = np.where(none, 0.0, cand)
-                good = none | (ok0 & ~ok1 & (cand >= first) & (cand < hi))
+                good = none | confirmed
         if one:  # the tests above did not confirm the candidate: the bisection decides
             col = [np.array([x]) for x in sub]
             t = self._bisect_derate(np.zeros(1), np.array([hi]), col, np.array([shaft]))

@@ -313,8 +313,8 @@ def test_analytic_engine_derate_agrees_with_the_bisection(pt, monkeypatch):
 
 
 def test_one_element_derate_equals_its_batch_element(pt, monkeypatch):
-    """A single element's derate runs its checks lazily (the smallest midpoint first, the
-    candidate's tests only where they can change the verdict): it returns the batch's
+    """A single element's derate runs its checks lazily (the candidate's tests first, the
+    smallest midpoint only where they do not confirm it): it returns the batch's
     torque bit for bit, for results of zero, of the checked candidate and of the
     bisection (a ceiling below the boundary, where the candidate is out of range), and
     B's charge-limit bound at the result exactly as the test gives it there."""
