@@ -524,7 +524,7 @@ class EECVT:
         pack = battery_model.pack_values(v.battery, soc)
         p_dis_max, p_chg_max, window_flags = self.battery_window(soc, dt, pack)
 
-        w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea = self._resolve(
+        w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea, p_eb = self._resolve(
             d, w_e, t_e_env, p_dis_max, p_chg_max
         )
         flags |= lim_flags
@@ -541,7 +541,7 @@ class EECVT:
             w_d = d.shaft_speed_rad_s
             w_a = w_e - w_d
             t_a_cap = machine_model.max_torque_nm(v.machine_a, w_a)
-            p_ea = None  # A's speed and torque changed
+            p_ea = p_eb = None  # the machines' speeds and torques changed
         over_a = (flags & A_TORQUE_LIMIT) != 0
         t_cmd_env = ops.minimum(ops.maximum(t_cmd, 0.0), t_a_cap)
         derated = t_e < ops.where(on, t_cmd_env, 0.0) - 1e-9
@@ -557,7 +557,8 @@ class EECVT:
         t_a = -t_e
         if p_ea is None:  # else B's bounds computed it at this very torque and speed
             p_ea = machine_model.electrical_power_w(v.machine_a, t_a, w_a)
-        p_eb = machine_model.electrical_power_w(v.machine_b, t_b, w_d)
+        if p_eb is None:  # else B's bounds computed it at this very torque and speed
+            p_eb = machine_model.electrical_power_w(v.machine_b, t_b, w_d)
         p_bus = p_ea + p_eb + v.accessory_power_w
         batt = battery_model.solve(v.battery, soc, p_bus, pack)
         if engine_off:  # an engine that is off burns nothing (fuel_rate_kg_s is 0 there)
@@ -595,9 +596,9 @@ class EECVT:
     def _resolve(self, d: Demand, w_e, t_e, p_dis_max, p_chg_max):
         """Machine A's cap and machine B's torque for a demand (speeds follow from it).
 
-        Returns ``(w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea)``; ``t_a_cap`` is A's
-        torque envelope at ``w_a``, ``p_ea`` A's electrical power at ``(-t_e, w_a)`` or
-        None where a batch's derate changed ``t_e`` (see :meth:`_resolve_b`).
+        Returns ``(w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea, p_eb)``; ``t_a_cap``
+        is A's torque envelope at ``w_a``, ``p_ea`` and ``p_eb`` the machines' electrical
+        powers there or None where they were not formed (see :meth:`_resolve_b`).
         """
         v = self.vehicle
         w_d = d.shaft_speed_rad_s
@@ -617,10 +618,10 @@ class EECVT:
         flags = ops.where(over_a, A_TORQUE_LIMIT, 0)
         flags |= ops.where(abs(w_a) > v.machine_a.max_speed_rad_s, A_OVERSPEED, 0)
         flags |= ops.where(abs(w_d) > v.machine_b.max_speed_rad_s, B_OVERSPEED, 0)
-        t_b, t_brk, t_e, lim_flags, p_ea = self._resolve_b(
+        t_b, t_brk, t_e, lim_flags, p_ea, p_eb = self._resolve_b(
             d, w_d, w_a, w_e, t_e, p_dis_max, p_chg_max, None if idle_a is None else idle_a[1]
         )
-        return w_d, w_a, t_b, t_brk, t_e, flags | lim_flags, t_a_cap, p_ea
+        return w_d, w_a, t_b, t_brk, t_e, flags | lim_flags, t_a_cap, p_ea, p_eb
 
     def _resolve_shortfall(
         self, d, short, shape, w_e, t_e_env, t_b, t_e, t_brk, p_dis_max, p_chg_max, dt
@@ -1039,9 +1040,10 @@ class EECVT:
     def _resolve_b(self, d, w_d, w_a, w_e, t_e, p_dis_max, p_chg_max, p_ea_idle=None):
         """B's torque and the friction brake for the demand; derate the engine if needed.
 
-        Returns ``(t_b, t_brk, t_e, flags, p_ea)``: ``p_ea`` is A's electrical power at
-        the returned engine torque (B's bounds needed it), None where a batch's derate
-        changed the engine torque or a single element's took the bisection.
+        Returns ``(t_b, t_brk, t_e, flags, p_ea, p_eb)``: ``p_ea`` is A's electrical power
+        at the returned engine torque (B's bounds needed it), None where a batch's derate
+        changed the engine torque or a single element's took the bisection; ``p_eb`` is
+        B's electrical power at ``t_b`` where a single element formed it, else None.
         ``p_ea_idle`` is A's electrical power at zero engine torque and speed (from
         :meth:`_a_idle`) when the engine stands still.
         """
@@ -1070,6 +1072,7 @@ class EECVT:
         # battery is not overcharged. Derate the engine to the limit (monotone in T_E).
         # (Where only B's maximum regeneration binds, the brakes take the surplus torque.)
         conflict = (t_lo > need + 1e-9) & binds & (t_e > 0.0)
+        t_hi_batt = None  # the discharge half, formed below unless it is not needed
         if scalar and conflict:  # one element: no index arrays
             sub = [w_d, w_a, p_dis_max, p_chg_max]
             t_e, at_t_e = self._derate(ops.as_float(t_e), sub, d.shaft_torque_nm, b_side)
@@ -1079,13 +1082,25 @@ class EECVT:
                 p_ea = None
             else:  # b_torque_bounds at t_e, its charge-limit half from the derate's test
                 p_ea, t_lo_batt, binds = at_t_e
-                t_hi_batt = self._b_discharge_bound(w_d, p_ea, p_dis_max, b_side[1], b_side[2])
-            t_hi = ops.minimum(t_env, t_hi_batt)
             t_lo = ops.maximum(-t_env, t_lo_batt)
             need = d.shaft_torque_nm - t_e
-        else:
+        if scalar and t_hi_batt is None and -t_env <= t_lo <= need <= t_env:
+            # A single element whose need lies inside B's envelope and above its charge
+            # bound: where B's bus power at the need is clearly within the discharge
+            # budget, the need lies below the discharge bound (the bus power is convex in
+            # T, the bound is the upper end of the set where it is within budget), so B
+            # gives the need exactly and the bound's inversion is not needed; B's bus power
+            # there is the step's. The margin is far above the inversion's round-off.
+            p_eb = machine_model.electrical_power_w(self.vehicle.machine_b, need, w_d)
+            budget_hi = p_dis_max - p_ea - self.vehicle.accessory_power_w
+            if p_eb <= budget_hi - 1e-6 * (1.0 + abs(budget_hi)):
+                flags = ops.where(
+                    (need < t_lo_batt) & (t_lo_batt > -t_env) & binds, BATTERY_CHARGE_LIMIT, 0
+                )
+                return ops.as_float(need), np.float64(0.0), t_e, flags, p_ea, p_eb
+        if t_hi_batt is None:
             t_hi_batt = self._b_discharge_bound(w_d, p_ea, p_dis_max, idle_b, coeffs_b)
-            t_hi = ops.minimum(t_env, t_hi_batt)
+        t_hi = ops.minimum(t_env, t_hi_batt)
         if not scalar and conflict.any():
             conflict = np.atleast_1d(conflict)
             t_e = np.array(np.broadcast_to(t_e, conflict.shape), dtype=float)
@@ -1125,7 +1140,7 @@ class EECVT:
         )
         if type(t_b) is np.ndarray:  # the flags take B's torque's shape, as ever
             flags = flags | np.zeros(t_b.shape, dtype=np.int64)
-        return t_b, t_brk, t_e, flags, p_ea
+        return t_b, t_brk, t_e, flags, p_ea, None
 
     def apply_shortfall(self, d: Demand, short, t_b, t_e, t_brk, dt):
         """Replace the demand where the powertrain falls short by what it can achieve.

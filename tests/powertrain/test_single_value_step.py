@@ -156,3 +156,42 @@ def test_engine_off_steps_look_a_up_by_shaft_speed_with_the_same_values(pt):
     w_d = np.float64(d.shaft_speed_rad_s.max())
     assert fresh._a_idle(w_d)[1] == machine.electrical_power_w(other, 0.0, -w_d)
     assert len(fresh._a_idle_memo) == 2
+
+
+def test_single_value_steps_skip_the_discharge_bound_only_where_it_cannot_bind(pt, monkeypatch):
+    """A single element whose B bus power at the need lies clearly within the discharge
+    budget gives the need without inverting the discharge bound (and hands its bus power to
+    the step); near the discharge limit it inverts. Both ways every field equals the
+    batch's, and the discharge-limit flag appears only on steps that inverted."""
+    rng = np.random.default_rng(15)
+    n = 600
+    bp = pt.vehicle.battery
+    v0 = rng.uniform(0.0, 30.0, n)
+    v1 = np.maximum(v0 + rng.uniform(-3.0, 3.5, n), 0.0)
+    soc = rng.uniform(bp.soc_min, bp.soc_max, n)
+    soc[: n // 3] = bp.soc_min + rng.uniform(0.0, 2e-4, n // 3)  # discharge window tight
+    on, w, t = pt.engine_command(rng.uniform(-1.0, 0.6, n))
+    d = pt.demand(v0, v1, 1.0, rng.uniform(-0.05, 0.05, n))
+    batch = pt.step(d, soc, on, w, t, 1.0)
+    calls = []
+    inverse = EECVT._b_discharge_bound
+
+    def counted(self, *args, **kwargs):
+        calls.append(1)
+        return inverse(self, *args, **kwargs)
+
+    monkeypatch.setattr(EECVT, "_b_discharge_bound", counted)
+    skipped = inverted = 0
+    for i in range(n):
+        calls.clear()
+        di = E.Demand(*(f[i] for f in d))
+        one = pt.step(di, float(soc[i]), bool(on[i]), float(w[i]), float(t[i]), 1.0)
+        for name, b, s in zip(E.StepResult._fields, batch, one, strict=True):
+            assert np.array_equal(b[i], s), (name, i, b[i], s)
+        if calls:
+            inverted += 1
+        else:
+            skipped += 1
+            assert not one.flags & (E.BATTERY_DISCHARGE_LIMIT | E.SHORTFALL), i
+    discharge = (batch.flags & E.BATTERY_DISCHARGE_LIMIT) != 0
+    assert discharge.sum() > 20 and skipped > n // 3 and inverted > 20
