@@ -1055,23 +1055,38 @@ class EECVT:
             p_ea = machine_model.electrical_power_w(self.vehicle.machine_a, -t_e, w_a)
         else:
             p_ea = p_ea_idle
-        t_lo_batt, budget_lo = self._b_charge_torque(w_d, p_ea, p_chg_max, idle_b, coeffs_b)
-        t_lo = ops.maximum(-t_env, t_lo_batt)
         need = d.shaft_torque_nm - t_e
-        scalar = _ndim(t_lo) == 0 and _ndim(need) == 0 and _ndim(t_e) == 0
-        # Whether the charge bound binds matters only where the bound lies above the need
-        # (the conflict test and the charge-limit flag below): a single element whose bound
-        # lies below it (the common case) skips B's bus power at that bound.
-        if not scalar or (
-            (t_lo > need + 1e-9 and t_e > 0.0) or (need < t_lo_batt and t_lo_batt > -t_env)
-        ):
-            binds = self._b_charge_binds(w_d, t_lo_batt, budget_lo)
+        scalar = _ndim(w_d) == 0 and _ndim(need) == 0 and _ndim(p_ea) == 0
+        scalar = scalar and _ndim(p_chg_max) == 0
+        # A single element placed against B's battery bounds by B's bus power at the need
+        # (see _b_against_budgets): inside both, B gives the need; clearly below the charge
+        # bound, the engine is derated; else the bounds are formed.
+        verdict, p_eb = 0, None
+        if scalar and _ndim(p_dis_max) == 0 and w_d > 0.0 and -t_env <= need <= t_env:
+            verdict, p_eb = self._b_against_budgets(need, w_d, p_ea, p_dis_max, p_chg_max,
+                                                    coeffs_b)  # fmt: skip
+            if verdict > 0:
+                return ops.as_float(need), np.float64(0.0), t_e, 0, p_ea, p_eb
+        if verdict < 0 and t_e > 0.0:
+            conflict = True  # the derate below forms the charge bound it needs
         else:
-            binds = np.False_  # both expressions that read it are false whatever it is
-        # Charge conflict: B would have to push more torque than the trace needs so that the
-        # battery is not overcharged. Derate the engine to the limit (monotone in T_E).
-        # (Where only B's maximum regeneration binds, the brakes take the surplus torque.)
-        conflict = (t_lo > need + 1e-9) & binds & (t_e > 0.0)
+            t_lo_batt, budget_lo = self._b_charge_torque(w_d, p_ea, p_chg_max, idle_b,
+                                                         coeffs_b)  # fmt: skip
+            t_lo = ops.maximum(-t_env, t_lo_batt)
+            # Whether the charge bound binds matters only where the bound lies above the
+            # need (the conflict test and the charge-limit flag below): a single element
+            # whose bound lies below it skips B's bus power at that bound.
+            if not scalar or (
+                (t_lo > need + 1e-9 and t_e > 0.0) or (need < t_lo_batt and t_lo_batt > -t_env)
+            ):
+                binds = self._b_charge_binds(w_d, t_lo_batt, budget_lo)
+            else:
+                binds = np.False_  # both expressions that read it are false whatever it is
+            # Charge conflict: B would have to push more torque than the trace needs so
+            # that the battery is not overcharged. Derate the engine to the limit (monotone
+            # in T_E). (Where only B's maximum regeneration binds, the brakes take the
+            # surplus torque.)
+            conflict = (t_lo > need + 1e-9) & binds & (t_e > 0.0)
         t_hi_batt = None  # the discharge half, formed below unless it is not needed
         if scalar and conflict:  # one element: no index arrays
             sub = [w_d, w_a, p_dis_max, p_chg_max]
@@ -1084,7 +1099,8 @@ class EECVT:
                 p_ea, t_lo_batt, binds = at_t_e
             t_lo = ops.maximum(-t_env, t_lo_batt)
             need = d.shaft_torque_nm - t_e
-        if scalar and t_hi_batt is None and -t_env <= t_lo <= need <= t_env:
+            p_eb = None  # the need changed
+        if scalar and t_hi_batt is None and p_eb is None and -t_env <= t_lo <= need <= t_env:
             # A single element whose need lies inside B's envelope and above its charge
             # bound: where B's bus power at the need is clearly within the discharge
             # budget, the need lies below the discharge bound (the bus power is convex in
@@ -1141,6 +1157,38 @@ class EECVT:
         if type(t_b) is np.ndarray:  # the flags take B's torque's shape, as ever
             flags = flags | np.zeros(t_b.shape, dtype=np.int64)
         return t_b, t_brk, t_e, flags, p_ea, None
+
+    def _b_against_budgets(self, need, w_d, p_ea, p_dis_max, p_chg_max, coeffs_b):
+        """Where one element's need lies against B's battery bounds, from B's bus power at
+        the need alone: ``(verdict, p_eb)`` with verdict 1 inside both bounds, -1 below the
+        charge bound by more than the conflict test's 1e-9 N·m, 0 undecided.
+
+        For ``w_d > 0`` B's bus power rises strictly with its torque from its
+        maximum-regeneration torque ``T_v`` on (:func:`machine.bus_power_coefficients`),
+        and both bounds of :meth:`b_torque_bounds` lie there, where the power meets its
+        budget (the charge bound is ``T_v`` where no torque reaches the budget). So for a
+        need at or above ``T_v`` comparing the power with the budgets places the need
+        against the bounds without inverting them. The margins (1e-6 of the budget, in
+        power: near ``T_v`` the inversion is ill-conditioned in torque but not in power)
+        are far above the inversions' round-off; what they cannot resolve is left
+        undecided. ``coeffs_b`` is B's bus-power coefficients at ``w_d``.
+        """
+        v = self.vehicle
+        mb = v.machine_b
+        a_b = coeffs_b[0]
+        slope_gen = w_d - mb.efficiency_penalty * w_d  # dP/dT at T = 0-, > 0
+        if need < -slope_gen / (2.0 * a_b):  # beyond maximum regeneration
+            return 0, None
+        p_eb = machine_model.electrical_power_w(mb, need, w_d)
+        budget_lo = -p_chg_max - p_ea - v.accessory_power_w
+        tol_lo = 1e-6 * (1.0 + abs(budget_lo))
+        if p_eb >= budget_lo + tol_lo:
+            budget_hi = p_dis_max - p_ea - v.accessory_power_w
+            return (1 if p_eb <= budget_hi - 1e-6 * (1.0 + abs(budget_hi)) else 0), p_eb
+        # 1e-8 N·m above the need the power is still below the budget (the slope there is
+        # at most this): the charge bound lies more than 1e-8 N·m above the need.
+        slope = w_d + mb.efficiency_penalty * w_d + 2.0 * a_b * (abs(need) + 1.0)
+        return (-1 if p_eb + 1e-8 * slope <= budget_lo - tol_lo else 0), p_eb
 
     def apply_shortfall(self, d: Demand, short, t_b, t_e, t_brk, dt):
         """Replace the demand where the powertrain falls short by what it can achieve.

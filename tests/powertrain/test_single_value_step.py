@@ -158,40 +158,82 @@ def test_engine_off_steps_look_a_up_by_shaft_speed_with_the_same_values(pt):
     assert len(fresh._a_idle_memo) == 2
 
 
-def test_single_value_steps_skip_the_discharge_bound_only_where_it_cannot_bind(pt, monkeypatch):
-    """A single element whose B bus power at the need lies clearly within the discharge
-    budget gives the need without inverting the discharge bound (and hands its bus power to
-    the step); near the discharge limit it inverts. Both ways every field equals the
-    batch's, and the discharge-limit flag appears only on steps that inverted."""
+def test_single_value_steps_place_the_need_against_b_s_bounds_by_bus_power(pt, monkeypatch):
+    """A single element compares B's bus power at the need with the battery budgets before
+    inverting any bound: inside both it gives the need (and hands its bus power to the
+    step), clearly below the charge bound it derates at once, else it forms the bounds.
+    Every way every field equals the batch's, the discharge bound is inverted only where
+    the comparison could not clear it, and the discharge-limit flag only on such steps."""
     rng = np.random.default_rng(15)
-    n = 600
+    n = 900
     bp = pt.vehicle.battery
     v0 = rng.uniform(0.0, 30.0, n)
     v1 = np.maximum(v0 + rng.uniform(-3.0, 3.5, n), 0.0)
     soc = rng.uniform(bp.soc_min, bp.soc_max, n)
     soc[: n // 3] = bp.soc_min + rng.uniform(0.0, 2e-4, n // 3)  # discharge window tight
-    on, w, t = pt.engine_command(rng.uniform(-1.0, 0.6, n))
+    soc[n // 3 : n // 2] = bp.soc_max - rng.uniform(0.0, 1e-4, n // 2 - n // 3)  # charge
+    on, w, t = pt.engine_command(rng.uniform(-1.0, 0.8, n))
     d = pt.demand(v0, v1, 1.0, rng.uniform(-0.05, 0.05, n))
     batch = pt.step(d, soc, on, w, t, 1.0)
-    calls = []
-    inverse = EECVT._b_discharge_bound
+    inversions, verdicts, derates = [], [], []
+    inverse, place, derate = EECVT._b_discharge_bound, EECVT._b_against_budgets, EECVT._derate
 
     def counted(self, *args, **kwargs):
-        calls.append(1)
+        inversions.append(1)
         return inverse(self, *args, **kwargs)
 
+    def recorded(self, *args):
+        verdicts.append(place(self, *args)[0])
+        return place(self, *args)
+
+    def derating(self, *args):
+        derates.append(1)
+        return derate(self, *args)
+
     monkeypatch.setattr(EECVT, "_b_discharge_bound", counted)
-    skipped = inverted = 0
+    monkeypatch.setattr(EECVT, "_b_against_budgets", recorded)
+    monkeypatch.setattr(EECVT, "_derate", derating)
+    seen = set()
     for i in range(n):
-        calls.clear()
+        inversions.clear()
+        verdicts.clear()
+        derates.clear()
         di = E.Demand(*(f[i] for f in d))
         one = pt.step(di, float(soc[i]), bool(on[i]), float(w[i]), float(t[i]), 1.0)
         for name, b, s in zip(E.StepResult._fields, batch, one, strict=True):
             assert np.array_equal(b[i], s), (name, i, b[i], s)
-        if calls:
-            inverted += 1
-        else:
-            skipped += 1
-            assert not one.flags & (E.BATTERY_DISCHARGE_LIMIT | E.SHORTFALL), i
+        if verdicts:
+            seen.add(verdicts[0])
+            if verdicts[0] == 1:
+                assert not inversions and not one.flags & E.BATTERY_DISCHARGE_LIMIT, i
+            if verdicts[0] == -1:  # the engine derated, or (engine off) B at the charge limit
+                assert derates if one.engine_on else one.flags & E.BATTERY_CHARGE_LIMIT, i
+        if one.flags & E.BATTERY_DISCHARGE_LIMIT:
+            assert inversions, i
     discharge = (batch.flags & E.BATTERY_DISCHARGE_LIMIT) != 0
-    assert discharge.sum() > 20 and skipped > n // 3 and inverted > 20
+    assert discharge.sum() > 20 and seen == {-1, 0, 1}
+
+
+def test_single_value_steps_equal_their_batch_elements_at_the_charge_bound(pt):
+    """Engine torques just below, at and just above where the charge limit derates the
+    engine (B's need within round-off of its charge bound, where the bus-power comparison
+    must leave the verdict to the bounds): every field equals the batch's."""
+    d, soc, on, w, t = _states(pt, np.random.default_rng(16), 400)
+    first = pt.step(d, soc, on, w, t, 1.0)
+    k = np.flatnonzero((first.flags & E.ENGINE_DERATED) != 0)
+    assert k.size > 30
+    t_star = first.engine_torque_nm[k]
+    scales = np.array(
+        [1.0 - 1e-3, 1.0 - 1e-7, 1.0 - 1e-12, 1.0, 1.0 + 1e-12, 1.0 + 1e-7, 1.0 + 1e-3]
+    )
+    t_new = (t_star[:, None] * scales).ravel()
+    pick = np.repeat(k, scales.size)
+    dn = E.Demand(*(f[pick] for f in d))
+    batch = pt.step(dn, soc[pick], on[pick], w[pick], t_new, 1.0)
+    derated = (batch.flags & E.ENGINE_DERATED) != 0
+    assert derated.any() and (~derated).any()
+    for i in range(pick.size):
+        di = E.Demand(*(f[i] for f in dn))
+        one = pt.step(di, float(soc[pick[i]]), True, float(w[pick[i]]), float(t_new[i]), 1.0)
+        for name, b, s in zip(E.StepResult._fields, batch, one, strict=True):
+            assert np.array_equal(b[i], s), (name, i, b[i], s)
