@@ -62,8 +62,27 @@ def _eecvt_stepper(env, policy: str, seed: int = 0):
     return run
 
 
+def _random_episode_cpu_s(env, seed: int = 0) -> float:
+    """CPU seconds per step of one whole episode of random actions from a reset."""
+    rng = np.random.default_rng(seed)
+    env.reset(seed=seed)
+    n = env.unwrapped.cycle.n_steps
+    actions = rng.uniform(-1.0, 1.0, (n, 1)).astype(np.float32)
+    start = time.process_time()
+    for a in actions:
+        env.step(a)
+    return (time.process_time() - start) / n
+
+
 def single_env_vs_cartpole(blocks: int = 5, n_eecvt: int = 300, n_cartpole: int = 5000):
-    """us per ``step()`` of ``gym.make("EECVT-UDDS-v0")`` and ``gym.make("CartPole-v1")``."""
+    """us per ``step()`` of ``gym.make("EECVT-UDDS-v0")`` and ``gym.make("CartPole-v1")``.
+
+    The ``ratio_*`` entries take each contender's fastest block of ``n_eecvt`` steps (a
+    random policy's blocks differ: the cheapest is one before its SOC saturates);
+    ``ratio_random_episode_vs_cartpole_cpu`` takes the fastest of three whole UDDS episodes
+    of random actions, which include the saturated SOC, where the battery derates the
+    engine on most steps.
+    """
     import gymnasium as gym
 
     import hevgym  # noqa: F401
@@ -87,6 +106,8 @@ def single_env_vs_cartpole(blocks: int = 5, n_eecvt: int = 300, n_cartpole: int 
             best[name] = min(best[name], _per_step_s(run, sizes[name]))
             best_cpu[name] = min(best_cpu[name], _per_step_cpu_s(run, sizes[name]))
     cp, cp_cpu = best["cartpole"], best_cpu["cartpole"]
+    episode_env = gym.make("EECVT-UDDS-v0")
+    episode_cpu = min(_random_episode_cpu_s(episode_env) for _ in range(3))
     return {
         "cartpole_step_us": 1e6 * cp,
         "eecvt_random_step_us": 1e6 * best["eecvt_random"],
@@ -97,6 +118,7 @@ def single_env_vs_cartpole(blocks: int = 5, n_eecvt: int = 300, n_cartpole: int 
         "ratio_random_vs_cartpole_cpu": best_cpu["eecvt_random"] / cp_cpu,
         "ratio_thermostat_vs_cartpole_cpu": best_cpu["eecvt_thermostat"] / cp_cpu,
         "ratio_engine_off_vs_cartpole_cpu": best_cpu["eecvt_engine_off"] / cp_cpu,
+        "ratio_random_episode_vs_cartpole_cpu": episode_cpu / cp_cpu,
         "target_ratio": 10.0,
         "goal_ratio": 4.0,
     }
