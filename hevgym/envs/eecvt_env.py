@@ -194,8 +194,8 @@ class EECVTEnv(gym.Env):
         v, g = cycle.speed_mps, cycle.grade
         n = cycle.n_steps
         d = self.powertrain.demand(v[:-1], v[1:], self.dt_s, g[:-1])
-        # One Demand per step (its fields NumPy scalars, as indexing the batch gives).
-        rows = [Demand(*fields) for fields in zip(*d, strict=True)]
+        # One Demand per step, its fields Python floats (the single-value step's numbers).
+        rows = [Demand(*fields) for fields in zip(*(x.tolist() for x in d), strict=True)]
         idx = np.minimum(np.arange(n + 1)[:, None] + self._offsets[None, :], n)
         preview = C.preview_rows(v[idx], self._low, self._high)
         entry = (cycle, rows, preview, v.tolist(), g.tolist())

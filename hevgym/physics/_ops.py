@@ -8,13 +8,19 @@ on a NumPy scalar, ``np.clip`` about 5 us, ``np.asarray`` 0.3 us. A powertrain s
 hundreds of such calls.
 
 These primitives give NumPy's results bit for bit (same IEEE operations, same NaN and
-signed-zero rules) and take a fast path when no argument is an array: the value stays a
-NumPy scalar (``np.float64``, ``np.bool_``), so later arithmetic keeps NumPy's semantics
-(division by zero gives inf, under ``np.errstate``) at a tenth of a 0-d array's cost.
-They are dispatch, not physics: no formula lives here.
+signed-zero rules) and take a fast path when no argument is an array: a single value
+becomes a Python float, on which arithmetic is the same IEEE double arithmetic at a third
+of a NumPy scalar's cost (70 ns a product on ``np.float64``, 23 ns on ``float``) and a
+twentieth of a 0-d array's. One difference remains: a float division by zero raises
+``ZeroDivisionError`` where NumPy gives inf. The single-value paths divide only by
+positive parameters or guarded values; the one that can reach zero
+(``powertrain.eecvt._smaller_root``) divides on NumPy scalars there. They are dispatch,
+not physics: no formula lives here.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -25,25 +31,25 @@ except ImportError:  # pragma: no cover - older NumPy keeps it elsewhere; the wr
 
 _ND = np.ndarray
 _F64 = np.float64
-_PLAIN = (float, int, bool, np.bool_, np.int64, np.float32, np.int32)
+_PLAIN = (np.float64, int, bool, np.bool_, np.int64, np.float32, np.int32)
 
 
 def as_float(x):
-    """``np.asarray(x, dtype=float)``, but a single value becomes an ``np.float64`` scalar.
+    """``np.asarray(x, dtype=float)``, but a single value becomes a Python float.
 
     Arrays of float64 pass through unchanged (no copy, like ``np.asarray``); 0-d arrays
     become scalars (same value; a scalar is immutable like the values the physics returns).
     """
     t = type(x)
-    if t is _F64:
+    if t is float:
         return x
     if t is _ND:
         if x.dtype == _F64:
-            return x[()] if x.ndim == 0 else x
+            return float(x) if x.ndim == 0 else x
     elif t in _PLAIN:
-        return _F64(x)
+        return float(x)
     a = np.asarray(x, dtype=float)
-    return a[()] if a.ndim == 0 else a
+    return float(a) if a.ndim == 0 else a
 
 
 def as_bool(x):
@@ -60,29 +66,25 @@ def as_bool(x):
 def where(cond, a, b):
     """``np.where(cond, a, b)``; on single values ``a if cond else b`` (no 0-d array).
 
-    A Python float chosen (a constant of the caller) becomes an ``np.float64``, so that
-    later divisions keep NumPy's semantics (inf, not ``ZeroDivisionError``).
+    The value chosen is returned as it is.
     """
     if type(cond) is _ND or type(a) is _ND or type(b) is _ND:
         return np.where(cond, a, b)
-    r = a if cond else b
-    return _F64(r) if type(r) is float else r
+    return a if cond else b
 
 
 def maximum(a, b):
     """``np.maximum(a, b)``: NaN propagates; of two equal values (0 and -0) ``b``."""
     if type(a) is _ND or type(b) is _ND:
         return np.maximum(a, b)
-    r = a if (a > b or a != a) else b
-    return _F64(r) if type(r) is float else r
+    return a if (a > b or a != a) else b
 
 
 def minimum(a, b):
     """``np.minimum(a, b)``: NaN propagates; of two equal values (0 and -0) ``b``."""
     if type(a) is _ND or type(b) is _ND:
         return np.minimum(a, b)
-    r = a if (a < b or a != a) else b
-    return _F64(r) if type(r) is float else r
+    return a if (a < b or a != a) else b
 
 
 def fmax(a, b):
@@ -92,8 +94,7 @@ def fmax(a, b):
     """
     if type(a) is _ND or type(b) is _ND:
         return np.fmax(a, b)
-    r = a if (a >= b or b != b) else b
-    return _F64(r) if type(r) is float else r
+    return a if (a >= b or b != b) else b
 
 
 def logical_not(x):
@@ -119,7 +120,7 @@ def clip(x, lo, hi):
         r = lo
     if r > hi or hi != hi:
         r = hi
-    return _F64(r) if type(r) is float else r
+    return r
 
 
 def any_true(x) -> bool:
@@ -149,5 +150,24 @@ def interp(x, xp: np.ndarray, fp: np.ndarray):
     tables of real numbers never need (a third of the cost on one value).
     """
     if _compiled_interp is None:  # pragma: no cover
-        return np.interp(x, xp, fp)
-    return _compiled_interp(x, xp, fp, None, None)
+        r = np.interp(x, xp, fp)
+    else:
+        r = _compiled_interp(x, xp, fp, None, None)
+    return r if type(x) is _ND else float(r)
+
+
+def sqrt(x):
+    """``np.sqrt(x)``; a single value by ``math.sqrt`` (the same correctly rounded root),
+    NaN for a negative one as NumPy gives."""
+    if type(x) is _ND:
+        return np.sqrt(x)
+    if x >= 0.0:
+        return math.sqrt(x)
+    return math.nan if x < 0.0 else float(x)  # a NaN stays NaN
+
+
+def log(x):
+    """``np.log(x)``; a single value as a Python float of NumPy's own result."""
+    if type(x) is _ND:
+        return np.log(x)
+    return float(np.log(x))

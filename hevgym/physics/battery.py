@@ -139,12 +139,12 @@ def current_a(
     pw = ops.as_float(bus_power_w)
     disc = v * v - 4.0 * r * pw
     infeasible = disc < 0.0
-    root = np.sqrt(ops.maximum(disc, 0.0))
+    root = ops.sqrt(ops.maximum(disc, 0.0))
     current = 2.0 * pw / (v + root)
     # Beyond the maximum-power point return its current V/2R (as documented), not 2P/V.
     # (R > 0 wherever the demand is infeasible, so the guarded division is exact.) A single
     # feasible demand (the common case) keeps 2P/V: the where() would choose it.
-    if infeasible is not np.False_:
+    if type(infeasible) is np.ndarray or infeasible:
         current = ops.where(infeasible, v / (2.0 * ops.where(infeasible, r, 1.0)), current)
     return current, infeasible
 

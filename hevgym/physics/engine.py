@@ -76,7 +76,7 @@ def indicated_efficiency(
     """
     w = ops.maximum(ops.as_float(speed_rad_s), 1e-6)
     t = ops.as_float(torque_nm)
-    log_w = np.log(w / p.best_efficiency_speed_rad_s)
+    log_w = ops.log(w / p.best_efficiency_speed_rad_s)
     speed_factor = 1.0 - p.efficiency_speed_sensitivity * (log_w * log_w)
     wot = ops.maximum(wot_torque_nm(p, w) if wot_nm is None else wot_nm, 1e-6)
     excess = ops.maximum(t / wot - p.enrichment_start_fraction, 0.0)

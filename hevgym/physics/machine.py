@@ -153,7 +153,7 @@ def torque_for_electrical_power(
     c = damping - pw
     # Solve a u^2 + s b u + c = 0 for u = |T| >= 0 on the branch (T omega = s |T| |w|).
     disc = ops.maximum(b * b - 4.0 * a * c, 0.0)
-    root_disc = np.sqrt(disc)
+    root_disc = ops.sqrt(disc)
     root = ops.where(mot, -b + root_disc, b - root_disc) / (2.0 * a)
     u = ops.maximum(root, 0.0)
     # T = s sign(w) u: +u where the branch's sign and the speed's agree.

@@ -32,6 +32,7 @@ The engine's and the shafts' kinetic energy transients are outside this quasi-st
 from __future__ import annotations
 
 import contextlib
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -85,6 +86,9 @@ FLAG_NAMES = {
 }
 
 
+_F64 = np.float64
+
+
 def _broadcast(x, shape: tuple[int, ...]) -> np.ndarray:
     """``np.broadcast_to(x, shape)`` without its overhead when ``x`` already has the shape.
 
@@ -129,9 +133,9 @@ def _remembered(memo: dict, machine, w_d, compute):
     A vehicle on a drive cycle meets the same shaft speeds every episode. The values belong
     to ``machine`` (the memo starts afresh when it changes) and the memo is bounded. Zero
     is not remembered, so that 0 and -0 each get their own values. Returns None where
-    ``w_d`` is not a single ``np.float64`` or is zero (nothing computed).
+    ``w_d`` is not a single float (or ``np.float64``) or is zero (nothing computed).
     """
-    if type(w_d) is not np.float64 or w_d == 0.0:
+    if (type(w_d) is not float and type(w_d) is not np.float64) or w_d == 0.0:
         return None
     if memo.get("machine") is not machine:  # the values are this machine's
         memo.clear()
@@ -152,19 +156,20 @@ def _smaller_root(qb, qc, disc, none):
 
     Arrays are evaluated under the caller's ``np.errstate`` (both branches, as ``where``
     does). A single value takes one branch and needs no errstate (entering one costs more
-    than the root): the division is plain wherever it cannot divide by zero or reach an
-    invalid operation, and runs quietly otherwise; the values are NumPy's either way.
+    than the root): the division is plain float arithmetic wherever it cannot divide by
+    zero or reach an invalid operation, and runs quietly on NumPy scalars otherwise (inf or
+    NaN where a float division would raise); the values are NumPy's either way.
     """
     if type(disc) is np.ndarray or type(qb) is np.ndarray or type(qc) is np.ndarray:
         return np.where(disc >= 0.0, 2.0 * qc / (-qb + np.sqrt(disc)), none)
     if not disc >= 0.0:
-        return np.float64(none)
+        return float(none)
     num = 2.0 * qc
-    den = -qb + np.sqrt(disc)
-    if 0.0 < abs(den) < np.inf and abs(num) < np.inf:
+    den = -qb + ops.sqrt(disc)
+    if 0.0 < abs(den) < math.inf and abs(num) < math.inf:
         return num / den
     with np.errstate(divide="ignore", invalid="ignore"):
-        return num / den
+        return float(np.float64(num) / den)  # NumPy's inf or NaN where a float would raise
 
 
 def decode_flags(flags: int) -> list[str]:
@@ -456,8 +461,8 @@ class EECVT:
         u = ops.minimum(ops.maximum(ops.as_float(action), -1.0), 1.0)
         power = 0.5 * (u + 1.0) * self.optimal_line.max_power_w
         on = power >= self.optimal_line.min_power_w
-        if on is np.False_:  # one value, engine off: the where() below gives zeros
-            return on, np.float64(0.0), np.float64(0.0)
+        if on is False or on is np.False_:  # one value, engine off: the where() gives zeros
+            return on, 0.0, 0.0
         w, t = self.optimal_line.point_for_power(power)
         return on, ops.where(on, w, 0.0), ops.where(on, t, 0.0)
 
@@ -509,7 +514,7 @@ class EECVT:
         # electrically) skips the envelope: the where() below would give zeros.
         engine_off = not shape and not on
         if engine_off:
-            w_e = t_e = np.float64(0.0)
+            w_e = t_e = 0.0
         else:
             w_e = ops.where(on, ops.clip(w_cmd, eng.idle_speed_rad_s, eng.max_speed_rad_s), 0.0)
             t_wot = engine_model.wot_torque_nm(eng, w_e)
@@ -562,7 +567,7 @@ class EECVT:
         p_bus = p_ea + p_eb + v.accessory_power_w
         batt = battery_model.solve(v.battery, soc, p_bus, pack)
         if engine_off:  # an engine that is off burns nothing (fuel_rate_kg_s is 0 there)
-            fuel_rate = np.float64(0.0)
+            fuel_rate = 0.0
         else:  # the envelope's WOT torque at w_e is the map's (see fuel_rate_kg_s)
             fuel_rate = engine_model.fuel_rate_kg_s(eng, t_e, w_e, t_wot)
         v0, v1 = d.speed_start_mps, d.speed_end_mps
@@ -582,11 +587,10 @@ class EECVT:
             final_drive_speed_rad_s=w_d, accessory_power_w=v.accessory_power_w,
         )  # fmt: skip
         if not shape:  # one value: every field a NumPy scalar (as _broadcast gives)
-            return StepResult._make(
-                [x if type(x) is np.float64 else _broadcast(x, ()) for x in values[:25]]
-                + [flags]
-                + [x if type(x) is np.float64 else _broadcast(x, ()) for x in values[26:]]
-            )
+            fields = [_F64(x) if type(x) is float else x if type(x) is _F64 else _broadcast(x, ())
+                      for x in values]  # fmt: skip
+            fields[25] = flags
+            return StepResult._make(fields)
         fields = [_broadcast(x, shape) for x in values]
         fields[5], fields[25] = on, flags  # already of the full shape
         return StepResult._make(fields)
@@ -606,7 +610,7 @@ class EECVT:
         # A single element whose engine stands still (engine off) looks A's terms up by
         # the shaft speed alone (see _a_idle).
         idle_a = None
-        if type(w_e) is np.float64 and w_e == 0.0 and type(t_e) is np.float64 and t_e == 0.0:
+        if type(w_e) is float and w_e == 0.0 and type(t_e) is float and t_e == 0.0:
             idle_a = self._a_idle(w_d)
         # A reacts the engine torque (T_A = -T_E): its envelope caps the engine torque.
         if idle_a is None:
@@ -787,10 +791,10 @@ class EECVT:
         ma = self.vehicle.machine_a
 
         def compute():
-            w_a = np.float64(0.0) - w_d
+            w_a = 0.0 - w_d
             return (
                 machine_model.max_torque_nm(ma, w_a),
-                machine_model.electrical_power_w(ma, -np.float64(0.0), w_a),
+                machine_model.electrical_power_w(ma, -0.0, w_a),
             )
 
         return _remembered(self._a_idle_memo, ma, w_d, compute)
@@ -965,7 +969,7 @@ class EECVT:
                                                        coeffs_b):  # fmt: skip
                         return cand, at_cand
                 if not self._derate_ok_one(first, sub, shaft, t_env_b, idle_b, coeffs_b):
-                    return np.float64(0.0), None
+                    return 0.0, None
             else:
                 ok = self._derate_ok(np.stack(probes, axis=1), [x[:, None] for x in sub],
                                      shaft[:, None], t_env_b[:, None], idle_b[:, None],
@@ -978,7 +982,7 @@ class EECVT:
         if one:  # the tests above did not confirm the candidate: the bisection decides
             col = [np.array([x]) for x in sub]
             t = self._bisect_derate(np.zeros(1), np.array([hi]), col, np.array([shaft]))
-            return t[0], None
+            return float(t[0]), None
         if not good.all():
             bad = np.flatnonzero(~good)
             cand = np.where(good, cand, 0.0)
@@ -1066,7 +1070,7 @@ class EECVT:
             verdict, p_eb = self._b_against_budgets(need, w_d, p_ea, p_dis_max, p_chg_max,
                                                     coeffs_b)  # fmt: skip
             if verdict > 0:
-                return ops.as_float(need), np.float64(0.0), t_e, 0, p_ea, p_eb
+                return ops.as_float(need), 0.0, t_e, 0, p_ea, p_eb
         if verdict < 0 and t_e > 0.0:
             conflict = True  # the derate below forms the charge bound it needs
         else:
@@ -1113,7 +1117,7 @@ class EECVT:
                 flags = ops.where(
                     (need < t_lo_batt) & (t_lo_batt > -t_env) & binds, BATTERY_CHARGE_LIMIT, 0
                 )
-                return ops.as_float(need), np.float64(0.0), t_e, flags, p_ea, p_eb
+                return ops.as_float(need), 0.0, t_e, flags, p_ea, p_eb
         if t_hi_batt is None:
             t_hi_batt = self._b_discharge_bound(w_d, p_ea, p_dis_max, idle_b, coeffs_b)
         t_hi = ops.minimum(t_env, t_hi_batt)

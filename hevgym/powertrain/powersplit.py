@@ -204,7 +204,7 @@ class PowerSplit:
         dt_arr = np.asarray(dt_s, dtype=float)
         soc_arr = np.asarray(soc, dtype=float)
         shape = np.broadcast_shapes(
-            demand.speed_end_mps.shape, soc_arr.shape, np.shape(engine_on),
+            np.shape(demand.speed_end_mps), soc_arr.shape, np.shape(engine_on),
             np.shape(engine_speed_rad_s), np.shape(engine_torque_nm), dt_arr.shape,
             np.shape(mode) if mode is not None else (),
         )  # fmt: skip

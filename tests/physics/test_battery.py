@@ -85,7 +85,7 @@ def test_single_values_give_the_batch_values_on_both_branches():
     i, infeasible = battery.current_a(v, r, power)
     for k, pw in enumerate(power):
         i_k, inf_k = battery.current_a(v, r, float(pw))
-        assert type(i_k) is np.float64 and type(inf_k) is np.bool_
+        assert type(i_k) is float and type(inf_k) is bool
         assert i_k == i[k] and inf_k == infeasible[k], (pw, i_k, i[k])
 
 

@@ -328,15 +328,15 @@ def test_one_element_derate_equals_its_batch_element(pt, monkeypatch):
     kinds = set()
     for h, s, sh, ref in cases:
         for i in range(h.size):
-            si = [x[i] for x in s]
-            t, at_t = pt._derate(h[i], si, sh[i])
-            assert type(t) is np.float64 and t == ref[i], (i, t, ref[i])
+            si = [float(x[i]) for x in s]  # a single element's numbers, as the step has them
+            t, at_t = pt._derate(float(h[i]), si, float(sh[i]))
+            assert type(t) is float and t == ref[i], (i, t, ref[i])
             if at_t is None:
                 kinds.add("zero" if t == 0.0 else "bisection")
                 continue
             kinds.add("candidate")
             b_side = pt._b_side(si[0])
-            ok, *want = pt._derate_test(t, si, sh[i], b_side[0], b_side[1], b_side[2])
+            ok, *want = pt._derate_test(t, si, float(sh[i]), b_side[0], b_side[1], b_side[2])
             assert ok and [type(x) for x in at_t] == [type(x) for x in want]
             assert all(x == y for x, y in zip(at_t, want, strict=True))
     assert kinds == {"zero", "candidate", "bisection"}
@@ -413,14 +413,14 @@ def test_engine_command_mapping(pt):
 
 
 def test_one_value_engine_command_equals_its_batch_element(pt):
-    """A single action gives the batch's command bit for bit, as NumPy scalars, also where
+    """A single action gives the batch's command bit for bit, as Python numbers, also where
     the engine is off (which skips the line look-up) and for NaN."""
     u = np.concatenate([np.linspace(-1.5, 1.5, 601), [np.nan, -0.0, 0.0]])
     on_b, w_b, t_b = pt.engine_command(u)
     assert np.any(~on_b) and np.any(on_b)
     for i, x in enumerate(u):
         on, w, t = pt.engine_command(np.float64(x))
-        assert type(on) is np.bool_ and type(w) is np.float64 and type(t) is np.float64
+        assert type(on) is bool and type(w) is float and type(t) is float
         assert on == on_b[i]
         assert np.array([w, t]).tobytes() == np.array([w_b[i], t_b[i]]).tobytes()
 
@@ -493,8 +493,8 @@ def test_smaller_root_of_one_value_equals_the_batch_without_warnings():
         for i in range(qb.size):
             if not abs(qb[i]) < 1e200:  # overflow warns in either form (not silenced)
                 continue
-            got = E._smaller_root(qb[i], qc[i], disc[i], np.inf)
-            assert type(got) is np.float64
+            got = E._smaller_root(float(qb[i]), float(qc[i]), float(disc[i]), np.inf)
+            assert type(got) is float
             assert np.array(got).tobytes() == np.array(want[i]).tobytes(), i
 
 
