@@ -86,7 +86,12 @@ FLAG_NAMES = {
 }
 
 
-_F64 = np.float64
+def _one_value(x):
+    """A field of a single-value step: a Python float (from a NumPy scalar or 0-d array),
+    a boolean as a NumPy boolean."""
+    if type(x) is np.bool_ or type(x) is bool:
+        return np.bool_(x)
+    return float(x)
 
 
 def _broadcast(x, shape: tuple[int, ...]) -> np.ndarray:
@@ -196,7 +201,11 @@ class Demand(NamedTuple):
 
 
 class StepResult(NamedTuple):
-    """Every signal of one quasi-static step; energies are over the step [J]."""
+    """Every signal of one quasi-static step; energies are over the step [J].
+
+    Fields have the step's batch shape; :meth:`EECVT.step` of a single value gives Python
+    floats (``engine_on`` a NumPy boolean, ``flags`` a 0-d integer array).
+    """
 
     speed_mps: np.ndarray  # achieved speed at the end of the step
     speed_ref_mps: np.ndarray  # target speed at the end of the step
@@ -586,9 +595,8 @@ class EECVT:
             soc_next=soc + batt.soc_rate_per_s * dt, kinetic_j=kinetic,
             final_drive_speed_rad_s=w_d, accessory_power_w=v.accessory_power_w,
         )  # fmt: skip
-        if not shape:  # one value: every field a NumPy scalar (as _broadcast gives)
-            fields = [_F64(x) if type(x) is float else x if type(x) is _F64 else _broadcast(x, ())
-                      for x in values]  # fmt: skip
+        if not shape:  # one value: floats (booleans and the flags as they are)
+            fields = [x if type(x) is float else _one_value(x) for x in values]
             fields[25] = flags
             return StepResult._make(fields)
         fields = [_broadcast(x, shape) for x in values]

@@ -46,7 +46,7 @@ def test_single_value_steps_equal_their_batch_elements_where_the_engine_is_derat
         for name, b, s in zip(E.StepResult._fields, batch, one, strict=True):
             assert np.shape(s) == (), name
             assert np.array_equal(b[i], s), (name, i, b[i], s)
-        assert type(one.speed_mps) is np.float64 and one.flags.dtype == np.int64
+        assert type(one.speed_mps) is float and one.flags.dtype == np.int64
 
 
 def test_single_element_derate_hands_back_the_bounds_b_torque_bounds_gives(pt):
