@@ -343,28 +343,34 @@ def action_space(cfg: EnvConfig) -> spaces.Box:
 ENGINE_OFF_BELOW = -0.9
 
 
-def check_action(action: Any, n: int, batch: int | None) -> tuple[np.ndarray, np.ndarray]:
+def check_action(action: Any, n: int, batch: int | None) -> tuple[Any, Any]:
     """Validate an action (batch) and clip it to [-1, 1].
 
-    Returns the clipped float64 array, shape ``(batch, n)`` (``(n,)`` when ``batch`` is
-    None), and a boolean array, true where anything was clipped.
+    Returns the clipped values and whether anything was clipped: for a batch a float64
+    array of shape ``(batch, n)`` and a boolean array per row; for one env (``batch``
+    None) a list of ``n`` Python floats and a bool.
 
     Raises
     ------
     ActionError
         For a wrong shape or a NaN / infinite entry (names the entry).
     """
+    if batch is None and type(action) is np.ndarray and action.shape == (n,):
+        # One env's array: the checks and clip on Python floats (a tenth of the array
+        # calls' cost on a handful of entries); anything else takes the path below.
+        values = action.tolist()
+        if all(type(x) is float and math.isfinite(x) for x in values):
+            clipped = [min(max(x, -1.0), 1.0) for x in values]
+            return clipped, clipped != values
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError):
         raise ActionError(f"action {action!r} is not numeric") from None
     if batch is None and a.shape == (n,):
-        # One env: the same checks and clip on Python floats (a tenth of the array calls'
-        # cost on a handful of entries); anything not finite takes the path below.
         values = a.tolist()
         if all(map(math.isfinite, values)):
             clipped = [min(max(x, -1.0), 1.0) for x in values]
-            return np.array(clipped), np.bool_(clipped != values)
+            return clipped, clipped != values
     shape = (n,) if batch is None else (batch, n)
     if a.shape != shape:
         if a.size == int(np.prod(shape)):
@@ -384,14 +390,18 @@ def check_action(action: Any, n: int, batch: int | None) -> tuple[np.ndarray, np
 
 
 def engine_command(powertrain: EECVT, cfg: EnvConfig, u: np.ndarray):
-    """(on, speed, torque) for clipped actions ``u`` of shape ``(..., n)``.
+    """(on, speed, torque) for clipped actions ``u`` of shape ``(..., n)`` (or one env's list).
 
     ``"power"``: the shared mapping :meth:`EECVT.engine_command` of u[..., 0].
     ``"engine_speed_torque"``: speed ``omega_idle + (u0 + 1)/2 (omega_max - omega_idle)``,
     engine off while ``u1 < ENGINE_OFF_BELOW``, else torque
     ``(u1 - ENGINE_OFF_BELOW) / (1 - ENGINE_OFF_BELOW) * T_wot(omega)`` (Eq. 5.3).
     """
-    if cfg.action_type == "power":
+    if type(u) is list:  # one env's clipped action (see check_action)
+        if cfg.action_type == "power":
+            return powertrain.engine_command(u[0])
+        u = np.array(u)
+    elif cfg.action_type == "power":
         return powertrain.engine_command(u[..., 0])
     eng = powertrain.vehicle.engine
     span = eng.max_speed_rad_s - eng.idle_speed_rad_s
