@@ -79,7 +79,7 @@ def single_env_vs_cartpole(blocks: int = 5, n_eecvt: int = 300, n_cartpole: int 
 
     The ``ratio_*`` entries take each contender's fastest block of ``n_eecvt`` steps (a
     random policy's blocks differ: the cheapest is one before its SOC saturates);
-    ``ratio_random_episode_vs_cartpole_cpu`` takes the fastest of three whole UDDS episodes
+    ``ratio_random_episode_vs_cartpole_cpu`` takes the fastest of five whole UDDS episodes
     of random actions, which include the saturated SOC, where the battery derates the
     engine on most steps.
     """
@@ -107,7 +107,7 @@ def single_env_vs_cartpole(blocks: int = 5, n_eecvt: int = 300, n_cartpole: int 
             best_cpu[name] = min(best_cpu[name], _per_step_cpu_s(run, sizes[name]))
     cp, cp_cpu = best["cartpole"], best_cpu["cartpole"]
     episode_env = gym.make("EECVT-UDDS-v0")
-    episode_cpu = min(_random_episode_cpu_s(episode_env) for _ in range(3))
+    episode_cpu = min(_random_episode_cpu_s(episode_env) for _ in range(5))
     return {
         "cartpole_step_us": 1e6 * cp,
         "eecvt_random_step_us": 1e6 * best["eecvt_random"],
