@@ -32,6 +32,7 @@ The engine's and the shafts' kinetic energy transients are outside this quasi-st
 from __future__ import annotations
 
 import contextlib
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -85,6 +86,14 @@ FLAG_NAMES = {
 }
 
 
+def _one_value(x):
+    """A field of a single-value step: a Python float (from a NumPy scalar or 0-d array),
+    a boolean as a NumPy boolean."""
+    if type(x) is np.bool_ or type(x) is bool:
+        return np.bool_(x)
+    return float(x)
+
+
 def _broadcast(x, shape: tuple[int, ...]) -> np.ndarray:
     """``np.broadcast_to(x, shape)`` without its overhead when ``x`` already has the shape.
 
@@ -129,9 +138,9 @@ def _remembered(memo: dict, machine, w_d, compute):
     A vehicle on a drive cycle meets the same shaft speeds every episode. The values belong
     to ``machine`` (the memo starts afresh when it changes) and the memo is bounded. Zero
     is not remembered, so that 0 and -0 each get their own values. Returns None where
-    ``w_d`` is not a single ``np.float64`` or is zero (nothing computed).
+    ``w_d`` is not a single float (or ``np.float64``) or is zero (nothing computed).
     """
-    if type(w_d) is not np.float64 or w_d == 0.0:
+    if (type(w_d) is not float and type(w_d) is not np.float64) or w_d == 0.0:
         return None
     if memo.get("machine") is not machine:  # the values are this machine's
         memo.clear()
@@ -152,19 +161,20 @@ def _smaller_root(qb, qc, disc, none):
 
     Arrays are evaluated under the caller's ``np.errstate`` (both branches, as ``where``
     does). A single value takes one branch and needs no errstate (entering one costs more
-    than the root): the division is plain wherever it cannot divide by zero or reach an
-    invalid operation, and runs quietly otherwise; the values are NumPy's either way.
+    than the root): the division is plain float arithmetic wherever it cannot divide by
+    zero or reach an invalid operation, and runs quietly on NumPy scalars otherwise (inf or
+    NaN where a float division would raise); the values are NumPy's either way.
     """
     if type(disc) is np.ndarray or type(qb) is np.ndarray or type(qc) is np.ndarray:
         return np.where(disc >= 0.0, 2.0 * qc / (-qb + np.sqrt(disc)), none)
     if not disc >= 0.0:
-        return np.float64(none)
+        return float(none)
     num = 2.0 * qc
-    den = -qb + np.sqrt(disc)
-    if 0.0 < abs(den) < np.inf and abs(num) < np.inf:
+    den = -qb + ops.sqrt(disc)
+    if 0.0 < abs(den) < math.inf and abs(num) < math.inf:
         return num / den
     with np.errstate(divide="ignore", invalid="ignore"):
-        return num / den
+        return float(np.float64(num) / den)  # NumPy's inf or NaN where a float would raise
 
 
 def decode_flags(flags: int) -> list[str]:
@@ -191,7 +201,11 @@ class Demand(NamedTuple):
 
 
 class StepResult(NamedTuple):
-    """Every signal of one quasi-static step; energies are over the step [J]."""
+    """Every signal of one quasi-static step; energies are over the step [J].
+
+    Fields have the step's batch shape; :meth:`EECVT.step` of a single value gives Python
+    floats (``engine_on`` a NumPy boolean, ``flags`` a 0-d integer array).
+    """
 
     speed_mps: np.ndarray  # achieved speed at the end of the step
     speed_ref_mps: np.ndarray  # target speed at the end of the step
@@ -456,8 +470,8 @@ class EECVT:
         u = ops.minimum(ops.maximum(ops.as_float(action), -1.0), 1.0)
         power = 0.5 * (u + 1.0) * self.optimal_line.max_power_w
         on = power >= self.optimal_line.min_power_w
-        if on is np.False_:  # one value, engine off: the where() below gives zeros
-            return on, np.float64(0.0), np.float64(0.0)
+        if on is False or on is np.False_:  # one value, engine off: the where() gives zeros
+            return on, 0.0, 0.0
         w, t = self.optimal_line.point_for_power(power)
         return on, ops.where(on, w, 0.0), ops.where(on, t, 0.0)
 
@@ -509,7 +523,7 @@ class EECVT:
         # electrically) skips the envelope: the where() below would give zeros.
         engine_off = not shape and not on
         if engine_off:
-            w_e = t_e = np.float64(0.0)
+            w_e = t_e = 0.0
         else:
             w_e = ops.where(on, ops.clip(w_cmd, eng.idle_speed_rad_s, eng.max_speed_rad_s), 0.0)
             t_wot = engine_model.wot_torque_nm(eng, w_e)
@@ -524,7 +538,7 @@ class EECVT:
         pack = battery_model.pack_values(v.battery, soc)
         p_dis_max, p_chg_max, window_flags = self.battery_window(soc, dt, pack)
 
-        w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea = self._resolve(
+        w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea, p_eb = self._resolve(
             d, w_e, t_e_env, p_dis_max, p_chg_max
         )
         flags |= lim_flags
@@ -541,7 +555,7 @@ class EECVT:
             w_d = d.shaft_speed_rad_s
             w_a = w_e - w_d
             t_a_cap = machine_model.max_torque_nm(v.machine_a, w_a)
-            p_ea = None  # A's speed and torque changed
+            p_ea = p_eb = None  # the machines' speeds and torques changed
         over_a = (flags & A_TORQUE_LIMIT) != 0
         t_cmd_env = ops.minimum(ops.maximum(t_cmd, 0.0), t_a_cap)
         derated = t_e < ops.where(on, t_cmd_env, 0.0) - 1e-9
@@ -557,11 +571,12 @@ class EECVT:
         t_a = -t_e
         if p_ea is None:  # else B's bounds computed it at this very torque and speed
             p_ea = machine_model.electrical_power_w(v.machine_a, t_a, w_a)
-        p_eb = machine_model.electrical_power_w(v.machine_b, t_b, w_d)
+        if p_eb is None:  # else B's bounds computed it at this very torque and speed
+            p_eb = machine_model.electrical_power_w(v.machine_b, t_b, w_d)
         p_bus = p_ea + p_eb + v.accessory_power_w
         batt = battery_model.solve(v.battery, soc, p_bus, pack)
         if engine_off:  # an engine that is off burns nothing (fuel_rate_kg_s is 0 there)
-            fuel_rate = np.float64(0.0)
+            fuel_rate = 0.0
         else:  # the envelope's WOT torque at w_e is the map's (see fuel_rate_kg_s)
             fuel_rate = engine_model.fuel_rate_kg_s(eng, t_e, w_e, t_wot)
         v0, v1 = d.speed_start_mps, d.speed_end_mps
@@ -580,12 +595,10 @@ class EECVT:
             soc_next=soc + batt.soc_rate_per_s * dt, kinetic_j=kinetic,
             final_drive_speed_rad_s=w_d, accessory_power_w=v.accessory_power_w,
         )  # fmt: skip
-        if not shape:  # one value: every field a NumPy scalar (as _broadcast gives)
-            return StepResult._make(
-                [x if type(x) is np.float64 else _broadcast(x, ()) for x in values[:25]]
-                + [flags]
-                + [x if type(x) is np.float64 else _broadcast(x, ()) for x in values[26:]]
-            )
+        if not shape:  # one value: floats (booleans and the flags as they are)
+            fields = [x if type(x) is float else _one_value(x) for x in values]
+            fields[25] = flags
+            return StepResult._make(fields)
         fields = [_broadcast(x, shape) for x in values]
         fields[5], fields[25] = on, flags  # already of the full shape
         return StepResult._make(fields)
@@ -595,9 +608,9 @@ class EECVT:
     def _resolve(self, d: Demand, w_e, t_e, p_dis_max, p_chg_max):
         """Machine A's cap and machine B's torque for a demand (speeds follow from it).
 
-        Returns ``(w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea)``; ``t_a_cap`` is A's
-        torque envelope at ``w_a``, ``p_ea`` A's electrical power at ``(-t_e, w_a)`` or
-        None where a batch's derate changed ``t_e`` (see :meth:`_resolve_b`).
+        Returns ``(w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea, p_eb)``; ``t_a_cap``
+        is A's torque envelope at ``w_a``, ``p_ea`` and ``p_eb`` the machines' electrical
+        powers there or None where they were not formed (see :meth:`_resolve_b`).
         """
         v = self.vehicle
         w_d = d.shaft_speed_rad_s
@@ -605,7 +618,7 @@ class EECVT:
         # A single element whose engine stands still (engine off) looks A's terms up by
         # the shaft speed alone (see _a_idle).
         idle_a = None
-        if type(w_e) is np.float64 and w_e == 0.0 and type(t_e) is np.float64 and t_e == 0.0:
+        if type(w_e) is float and w_e == 0.0 and type(t_e) is float and t_e == 0.0:
             idle_a = self._a_idle(w_d)
         # A reacts the engine torque (T_A = -T_E): its envelope caps the engine torque.
         if idle_a is None:
@@ -617,10 +630,10 @@ class EECVT:
         flags = ops.where(over_a, A_TORQUE_LIMIT, 0)
         flags |= ops.where(abs(w_a) > v.machine_a.max_speed_rad_s, A_OVERSPEED, 0)
         flags |= ops.where(abs(w_d) > v.machine_b.max_speed_rad_s, B_OVERSPEED, 0)
-        t_b, t_brk, t_e, lim_flags, p_ea = self._resolve_b(
+        t_b, t_brk, t_e, lim_flags, p_ea, p_eb = self._resolve_b(
             d, w_d, w_a, w_e, t_e, p_dis_max, p_chg_max, None if idle_a is None else idle_a[1]
         )
-        return w_d, w_a, t_b, t_brk, t_e, flags | lim_flags, t_a_cap, p_ea
+        return w_d, w_a, t_b, t_brk, t_e, flags | lim_flags, t_a_cap, p_ea, p_eb
 
     def _resolve_shortfall(
         self, d, short, shape, w_e, t_e_env, t_b, t_e, t_brk, p_dis_max, p_chg_max, dt
@@ -786,10 +799,10 @@ class EECVT:
         ma = self.vehicle.machine_a
 
         def compute():
-            w_a = np.float64(0.0) - w_d
+            w_a = 0.0 - w_d
             return (
                 machine_model.max_torque_nm(ma, w_a),
-                machine_model.electrical_power_w(ma, -np.float64(0.0), w_a),
+                machine_model.electrical_power_w(ma, -0.0, w_a),
             )
 
         return _remembered(self._a_idle_memo, ma, w_d, compute)
@@ -904,10 +917,12 @@ class EECVT:
         the test as well: the boundary is the larger of the two.
 
         Every element is checked with the bisection's own test: the result must pass and
-        a torque ``5e-10 hi`` above it fail (finer than 30 bisection steps' ``2^-30 hi``);
-        where the smallest bisection midpoint ``2^-30 hi`` already fails the result is 0,
-        as 30 steps give. Elements that fail the check (about 1 in 10^4 random states, at
-        round-off-sized margins the quadratics do not resolve) take the bisection.
+        a torque ``5e-10 hi`` above it fail (finer than 30 bisection steps' ``2^-30 hi``).
+        A candidate confirmed at or above the smallest bisection midpoint ``2^-30 hi`` is
+        the result (the test is monotone in T_E, so that midpoint passes too); otherwise,
+        where that midpoint fails, the result is 0, as 30 steps give. Elements confirmed by
+        neither (about 1 in 10^4 random states, at round-off-sized margins the quadratics
+        do not resolve) take the bisection.
         ``b_side`` is :meth:`_b_side` at ``sub[0]`` when the caller has it.
         """
         v = self.vehicle
@@ -951,31 +966,31 @@ class EECVT:
             first = hi * 2.0**-30
             probes = (cand, t + 4e-10 * hi, first)
             if one:
-                # The batch's verdict below, ``none | (ok0 & ~ok1 & in_range)``, with each
-                # test run only where it can change it: where the smallest midpoint fails
-                # the result is 0 whatever the others give; outside the range, or where
-                # the candidate fails, the bisection decides.
+                # The batch's verdict below, ``confirmed``, else 0 where the smallest
+                # midpoint fails, else the bisection, with each test run only where it can
+                # change it (a confirmed candidate needs no third test).
                 coeffs_b = (a_b, d_b)
-                if not self._derate_ok_one(first, sub, shaft, t_env_b, idle_b, coeffs_b):
-                    return np.float64(0.0), None
                 if (cand >= first) & (cand < hi):
                     ok0, *at_cand = self._derate_test(cand, sub, shaft, t_env_b, idle_b,
                                                       coeffs_b)  # fmt: skip
                     if ok0 and not self._derate_ok_one(probes[1], sub, shaft, t_env_b, idle_b,
                                                        coeffs_b):  # fmt: skip
                         return cand, at_cand
+                if not self._derate_ok_one(first, sub, shaft, t_env_b, idle_b, coeffs_b):
+                    return 0.0, None
             else:
                 ok = self._derate_ok(np.stack(probes, axis=1), [x[:, None] for x in sub],
                                      shaft[:, None], t_env_b[:, None], idle_b[:, None],
                                      (a_b[:, None], d_b[:, None]))  # fmt: skip
                 ok0, ok1, ok2 = ok[:, 0], ok[:, 1], ok[:, 2]
-                none = ~ok2
+                confirmed = ok0 & ~ok1 & (cand >= first) & (cand < hi)
+                none = ~ok2 & ~confirmed
                 cand = np.where(none, 0.0, cand)
-                good = none | (ok0 & ~ok1 & (cand >= first) & (cand < hi))
+                good = none | confirmed
         if one:  # the tests above did not confirm the candidate: the bisection decides
             col = [np.array([x]) for x in sub]
             t = self._bisect_derate(np.zeros(1), np.array([hi]), col, np.array([shaft]))
-            return t[0], None
+            return float(t[0]), None
         if not good.all():
             bad = np.flatnonzero(~good)
             cand = np.where(good, cand, 0.0)
@@ -1037,9 +1052,10 @@ class EECVT:
     def _resolve_b(self, d, w_d, w_a, w_e, t_e, p_dis_max, p_chg_max, p_ea_idle=None):
         """B's torque and the friction brake for the demand; derate the engine if needed.
 
-        Returns ``(t_b, t_brk, t_e, flags, p_ea)``: ``p_ea`` is A's electrical power at
-        the returned engine torque (B's bounds needed it), None where a batch's derate
-        changed the engine torque or a single element's took the bisection.
+        Returns ``(t_b, t_brk, t_e, flags, p_ea, p_eb)``: ``p_ea`` is A's electrical power
+        at the returned engine torque (B's bounds needed it), None where a batch's derate
+        changed the engine torque or a single element's took the bisection; ``p_eb`` is
+        B's electrical power at ``t_b`` where a single element formed it, else None.
         ``p_ea_idle`` is A's electrical power at zero engine torque and speed (from
         :meth:`_a_idle`) when the engine stands still.
         """
@@ -1051,23 +1067,39 @@ class EECVT:
             p_ea = machine_model.electrical_power_w(self.vehicle.machine_a, -t_e, w_a)
         else:
             p_ea = p_ea_idle
-        t_lo_batt, budget_lo = self._b_charge_torque(w_d, p_ea, p_chg_max, idle_b, coeffs_b)
-        t_lo = ops.maximum(-t_env, t_lo_batt)
         need = d.shaft_torque_nm - t_e
-        scalar = _ndim(t_lo) == 0 and _ndim(need) == 0 and _ndim(t_e) == 0
-        # Whether the charge bound binds matters only where the bound lies above the need
-        # (the conflict test and the charge-limit flag below): a single element whose bound
-        # lies below it (the common case) skips B's bus power at that bound.
-        if not scalar or (
-            (t_lo > need + 1e-9 and t_e > 0.0) or (need < t_lo_batt and t_lo_batt > -t_env)
-        ):
-            binds = self._b_charge_binds(w_d, t_lo_batt, budget_lo)
+        scalar = _ndim(w_d) == 0 and _ndim(need) == 0 and _ndim(p_ea) == 0
+        scalar = scalar and _ndim(p_chg_max) == 0
+        # A single element placed against B's battery bounds by B's bus power at the need
+        # (see _b_against_budgets): inside both, B gives the need; clearly below the charge
+        # bound, the engine is derated; else the bounds are formed.
+        verdict, p_eb = 0, None
+        if scalar and _ndim(p_dis_max) == 0 and w_d > 0.0 and -t_env <= need <= t_env:
+            verdict, p_eb = self._b_against_budgets(need, w_d, p_ea, p_dis_max, p_chg_max,
+                                                    coeffs_b)  # fmt: skip
+            if verdict > 0:
+                return ops.as_float(need), 0.0, t_e, 0, p_ea, p_eb
+        if verdict < 0 and t_e > 0.0:
+            conflict = True  # the derate below forms the charge bound it needs
         else:
-            binds = np.False_  # both expressions that read it are false whatever it is
-        # Charge conflict: B would have to push more torque than the trace needs so that the
-        # battery is not overcharged. Derate the engine to the limit (monotone in T_E).
-        # (Where only B's maximum regeneration binds, the brakes take the surplus torque.)
-        conflict = (t_lo > need + 1e-9) & binds & (t_e > 0.0)
+            t_lo_batt, budget_lo = self._b_charge_torque(w_d, p_ea, p_chg_max, idle_b,
+                                                         coeffs_b)  # fmt: skip
+            t_lo = ops.maximum(-t_env, t_lo_batt)
+            # Whether the charge bound binds matters only where the bound lies above the
+            # need (the conflict test and the charge-limit flag below): a single element
+            # whose bound lies below it skips B's bus power at that bound.
+            if not scalar or (
+                (t_lo > need + 1e-9 and t_e > 0.0) or (need < t_lo_batt and t_lo_batt > -t_env)
+            ):
+                binds = self._b_charge_binds(w_d, t_lo_batt, budget_lo)
+            else:
+                binds = np.False_  # both expressions that read it are false whatever it is
+            # Charge conflict: B would have to push more torque than the trace needs so
+            # that the battery is not overcharged. Derate the engine to the limit (monotone
+            # in T_E). (Where only B's maximum regeneration binds, the brakes take the
+            # surplus torque.)
+            conflict = (t_lo > need + 1e-9) & binds & (t_e > 0.0)
+        t_hi_batt = None  # the discharge half, formed below unless it is not needed
         if scalar and conflict:  # one element: no index arrays
             sub = [w_d, w_a, p_dis_max, p_chg_max]
             t_e, at_t_e = self._derate(ops.as_float(t_e), sub, d.shaft_torque_nm, b_side)
@@ -1077,13 +1109,26 @@ class EECVT:
                 p_ea = None
             else:  # b_torque_bounds at t_e, its charge-limit half from the derate's test
                 p_ea, t_lo_batt, binds = at_t_e
-                t_hi_batt = self._b_discharge_bound(w_d, p_ea, p_dis_max, b_side[1], b_side[2])
-            t_hi = ops.minimum(t_env, t_hi_batt)
             t_lo = ops.maximum(-t_env, t_lo_batt)
             need = d.shaft_torque_nm - t_e
-        else:
+            p_eb = None  # the need changed
+        if scalar and t_hi_batt is None and p_eb is None and -t_env <= t_lo <= need <= t_env:
+            # A single element whose need lies inside B's envelope and above its charge
+            # bound: where B's bus power at the need is clearly within the discharge
+            # budget, the need lies below the discharge bound (the bus power is convex in
+            # T, the bound is the upper end of the set where it is within budget), so B
+            # gives the need exactly and the bound's inversion is not needed; B's bus power
+            # there is the step's. The margin is far above the inversion's round-off.
+            p_eb = machine_model.electrical_power_w(self.vehicle.machine_b, need, w_d)
+            budget_hi = p_dis_max - p_ea - self.vehicle.accessory_power_w
+            if p_eb <= budget_hi - 1e-6 * (1.0 + abs(budget_hi)):
+                flags = ops.where(
+                    (need < t_lo_batt) & (t_lo_batt > -t_env) & binds, BATTERY_CHARGE_LIMIT, 0
+                )
+                return ops.as_float(need), 0.0, t_e, flags, p_ea, p_eb
+        if t_hi_batt is None:
             t_hi_batt = self._b_discharge_bound(w_d, p_ea, p_dis_max, idle_b, coeffs_b)
-            t_hi = ops.minimum(t_env, t_hi_batt)
+        t_hi = ops.minimum(t_env, t_hi_batt)
         if not scalar and conflict.any():
             conflict = np.atleast_1d(conflict)
             t_e = np.array(np.broadcast_to(t_e, conflict.shape), dtype=float)
@@ -1123,7 +1168,39 @@ class EECVT:
         )
         if type(t_b) is np.ndarray:  # the flags take B's torque's shape, as ever
             flags = flags | np.zeros(t_b.shape, dtype=np.int64)
-        return t_b, t_brk, t_e, flags, p_ea
+        return t_b, t_brk, t_e, flags, p_ea, None
+
+    def _b_against_budgets(self, need, w_d, p_ea, p_dis_max, p_chg_max, coeffs_b):
+        """Where one element's need lies against B's battery bounds, from B's bus power at
+        the need alone: ``(verdict, p_eb)`` with verdict 1 inside both bounds, -1 below the
+        charge bound by more than the conflict test's 1e-9 N·m, 0 undecided.
+
+        For ``w_d > 0`` B's bus power rises strictly with its torque from its
+        maximum-regeneration torque ``T_v`` on (:func:`machine.bus_power_coefficients`),
+        and both bounds of :meth:`b_torque_bounds` lie there, where the power meets its
+        budget (the charge bound is ``T_v`` where no torque reaches the budget). So for a
+        need at or above ``T_v`` comparing the power with the budgets places the need
+        against the bounds without inverting them. The margins (1e-6 of the budget, in
+        power: near ``T_v`` the inversion is ill-conditioned in torque but not in power)
+        are far above the inversions' round-off; what they cannot resolve is left
+        undecided. ``coeffs_b`` is B's bus-power coefficients at ``w_d``.
+        """
+        v = self.vehicle
+        mb = v.machine_b
+        a_b = coeffs_b[0]
+        slope_gen = w_d - mb.efficiency_penalty * w_d  # dP/dT at T = 0-, > 0
+        if need < -slope_gen / (2.0 * a_b):  # beyond maximum regeneration
+            return 0, None
+        p_eb = machine_model.electrical_power_w(mb, need, w_d)
+        budget_lo = -p_chg_max - p_ea - v.accessory_power_w
+        tol_lo = 1e-6 * (1.0 + abs(budget_lo))
+        if p_eb >= budget_lo + tol_lo:
+            budget_hi = p_dis_max - p_ea - v.accessory_power_w
+            return (1 if p_eb <= budget_hi - 1e-6 * (1.0 + abs(budget_hi)) else 0), p_eb
+        # 1e-8 N·m above the need the power is still below the budget (the slope there is
+        # at most this): the charge bound lies more than 1e-8 N·m above the need.
+        slope = w_d + mb.efficiency_penalty * w_d + 2.0 * a_b * (abs(need) + 1.0)
+        return (-1 if p_eb + 1e-8 * slope <= budget_lo - tol_lo else 0), p_eb
 
     def apply_shortfall(self, d: Demand, short, t_b, t_e, t_brk, dt):
         """Replace the demand where the powertrain falls short by what it can achieve.
