@@ -53,12 +53,11 @@ def as_float(x):
 
 
 def as_bool(x):
-    """``np.asarray(x, dtype=bool)``, a single value as an ``np.bool_`` scalar."""
+    """``np.asarray(x, dtype=bool)``; a single value stays the boolean it is (``bool`` or
+    ``np.bool_``), others become an ``np.bool_`` scalar."""
     t = type(x)
-    if t is np.bool_:
+    if t is np.bool_ or t is bool:
         return x
-    if t is bool:
-        return np.bool_(x)
     a = np.asarray(x, dtype=bool)
     return a[()] if a.ndim == 0 else a
 
@@ -98,9 +97,12 @@ def fmax(a, b):
 
 
 def logical_not(x):
-    """``~x`` of booleans; a single ``np.bool_`` without the ufunc (0.4 us)."""
+    """``~x`` of booleans; a single value without the ufunc (0.4 us), a ``bool`` as a
+    ``bool``, else as an ``np.bool_``."""
     if type(x) is _ND:
         return ~x
+    if type(x) is bool:
+        return not x
     return np.False_ if x else np.True_
 
 

@@ -516,8 +516,8 @@ class EECVT:
         on = ops.as_bool(engine_on)
         shape = _common_shape(d.speed_end_mps, soc, on, w_cmd, t_cmd, dt)
         on = _broadcast(on, shape)
-        # One value: flags accumulate in a NumPy integer (returned as a 0-d array, as ever).
-        flags = np.zeros(shape, dtype=np.int64) if shape else np.int64(0)
+        # One value: flags accumulate in a Python int (returned as a 0-d array, as ever).
+        flags = np.zeros(shape, dtype=np.int64) if shape else 0
 
         # Engine envelope (Eq. 5.3). An engine that is off everywhere (one env driving
         # electrically) skips the envelope: the where() below would give zeros.

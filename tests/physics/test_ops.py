@@ -43,7 +43,8 @@ def test_fmax_matches_numpy_on_special_values():
 def test_logical_not_and_eq_match_numpy_on_booleans():
     flags = [True, False, np.True_, np.False_]
     for a in flags:
-        assert ops.logical_not(a) is np.logical_not(a), a
+        want = np.logical_not(a)
+        assert ops.logical_not(a) == want and type(ops.logical_not(a)) is type(a), a
     for a, b in itertools.product(flags, flags):
         assert ops.logical_eq(a, b) is np.equal(a, b), (a, b)
     x = np.array([True, False])
@@ -83,7 +84,8 @@ def test_as_float_and_as_bool():
     x = np.arange(3.0)
     assert ops.as_float(x) is x
     np.testing.assert_array_equal(ops.as_float([1, 2]), [1.0, 2.0])
-    assert type(ops.as_bool(True)) is np.bool_
+    assert type(ops.as_bool(True)) is bool and type(ops.as_bool(np.True_)) is np.bool_
+    assert type(ops.as_bool(1)) is np.bool_
     np.testing.assert_array_equal(ops.as_bool([0, 1]), [False, True])
 
 
