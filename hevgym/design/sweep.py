@@ -7,12 +7,15 @@ its result arrives. Killing and restarting completes the rest without duplicates
 
 Work runs on a local process pool by default, or on a Ray cluster (``backend="ray"``,
 a local one unless an address is given); both call the same evaluator, so they give the same
-numbers. Results export to CSV.
+numbers. Results export to CSV (gzip-compressed when the name ends in ``.gz``); a CSV, an
+SQLite store or several of either read back as one table (:func:`load_table`).
 """
 
 from __future__ import annotations
 
 import csv
+import gzip
+import io
 import json
 import sqlite3
 import time
@@ -183,6 +186,28 @@ def _results(
             yield futures[fut], fut.result()
 
 
+def _table(columns: dict[str, list]) -> dict[str, np.ndarray]:
+    """Column lists (``idx``, the design variables, the result fields) as typed arrays."""
+    x = np.array([columns[k] for k in NAMES], dtype=float).T.reshape(-1, len(NAMES))
+    out: dict[str, np.ndarray] = {
+        "idx": np.array(columns["idx"], dtype=int),
+        "x": x,
+        "feasible": np.array([bool(int(v)) for v in columns["feasible"]], dtype=bool),
+        "violations": _objects([json.loads(v) for v in columns["violations"]]),
+    }
+    for name in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s"):
+        out[name] = np.array([np.nan if v is None else v for v in columns[name]], dtype=float)
+    out["error"] = _objects(columns["error"])
+    return out
+
+
+def _objects(values: list) -> np.ndarray:
+    # An element-wise object array, even when every element is a list of the same length.
+    out = np.empty(len(values), dtype=object)
+    out[:] = values
+    return out
+
+
 def load_results(db: str | Path) -> dict[str, np.ndarray]:
     """All stored rows as arrays: ``x`` (N, 7), ``idx`` and each result field."""
     con = _connect(db)
@@ -191,29 +216,82 @@ def load_results(db: str | Path) -> dict[str, np.ndarray]:
         names = [d[0] for d in con.execute("SELECT * FROM designs LIMIT 0").description]
     finally:
         con.close()
-    table = {name: [r[k] for r in rows] for k, name in enumerate(names)}
-    out: dict[str, np.ndarray] = {
-        "idx": np.array(table["idx"], dtype=int),
-        "x": np.array([[r[1 + k] for k in range(len(NAMES))] for r in rows], dtype=float).reshape(
-            -1, len(NAMES)
-        ),
-        "feasible": np.array(table["feasible"], dtype=bool),
-        "violations": np.array([json.loads(v) for v in table["violations"]], dtype=object),
-    }
-    for name in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s"):
-        out[name] = np.array([np.nan if v is None else v for v in table[name]], dtype=float)
-    out["error"] = np.array(table["error"], dtype=object)
-    return out
+    return _table({name: [r[k] for r in rows] for k, name in enumerate(names)})
+
+
+def _open_text(path: Path, mode: str) -> io.TextIOBase:
+    if path.name.endswith(".gz"):
+        return gzip.open(path, mode + "t", newline="")
+    return path.open(mode, newline="")
+
+
+def read_csv(path: str | Path) -> dict[str, np.ndarray]:
+    """A table written by :func:`export_csv` (plain or ``.gz``), as :func:`load_results` gives.
+
+    Raises
+    ------
+    ConfigError
+        If the file lacks a column the table needs.
+    """
+    path = Path(path)
+    with _open_text(path, "r") as fh:
+        reader = csv.DictReader(fh)
+        need = ("idx", *NAMES, "feasible", "violations", *RESULT_FIELDS[2:])
+        missing = [k for k in need if k not in (reader.fieldnames or [])]
+        if missing:
+            raise ConfigError(f"{path}: missing column(s) {', '.join(missing)}")
+        rows = list(reader)
+
+    def num(v: str) -> float | None:
+        return None if v == "" else float(v)
+
+    numeric = (*NAMES, "mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s")
+    columns: dict[str, list] = {k: [num(r[k]) for r in rows] for k in numeric}
+    columns["idx"] = [int(r["idx"]) for r in rows]
+    columns["feasible"] = [int(r["feasible"]) for r in rows]
+    columns["violations"] = [r["violations"] for r in rows]
+    columns["error"] = [r["error"] or None for r in rows]
+    return _table(columns)
+
+
+def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
+    """Rows of one or more sweeps, from SQLite stores or CSVs (``.csv``, ``.csv.gz``).
+
+    Rows are concatenated in the order given, each source's rows by index; ``source`` holds
+    the position of the row's source in ``sources``. A design that appears in more than one
+    source (the same seven values) is kept once, at its first appearance, so a store and its
+    own export given together count each design once.
+
+    Raises
+    ------
+    ConfigError
+        If no source is given or a source does not exist.
+    """
+    if not sources:
+        raise ConfigError("load_table needs at least one sweep database or CSV")
+    parts = []
+    for k, src in enumerate(sources):
+        path = Path(src)
+        if not path.is_file():
+            raise ConfigError(f"sweep table {str(path)!r} does not exist")
+        csv_name = path.name.endswith((".csv", ".csv.gz"))
+        part = read_csv(path) if csv_name else load_results(path)
+        part["source"] = np.full(len(part["idx"]), k, dtype=int)
+        parts.append(part)
+    table = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
+    _, first = np.unique(table["x"], axis=0, return_index=True)
+    keep = np.sort(first)
+    return {key: value[keep] for key, value in table.items()}
 
 
 def export_csv(db: str | Path, path: str | Path) -> Path:
-    """Write the stored rows as CSV (one row per design)."""
+    """Write the stored rows as CSV (one row per design); gzip when ``path`` ends in ``.gz``."""
     con = _connect(db)
     try:
         cur = con.execute("SELECT * FROM designs ORDER BY idx")
         header = [d[0] for d in cur.description]
         path = Path(path)
-        with path.open("w", newline="") as fh:
+        with _open_text(path, "w") as fh:
             writer = csv.writer(fh)
             writer.writerow(header)
             writer.writerows(cur.fetchall())
@@ -223,8 +301,9 @@ def export_csv(db: str | Path, path: str | Path) -> Path:
 
 
 def import_csv(path: str | Path, db: str | Path, n: int, seed: int) -> int:
-    """Load a table written by :func:`export_csv` into ``db`` (the inverse, for resuming
-    or extending a sweep from its exported table). Returns the number of rows stored.
+    """Load a table written by :func:`export_csv` (plain or ``.gz``) into ``db`` (the
+    inverse, for resuming or extending a sweep from its exported table). Returns the number
+    of rows stored.
 
     Raises
     ------
@@ -236,7 +315,7 @@ def import_csv(path: str | Path, db: str | Path, n: int, seed: int) -> int:
     stored = 0
     try:
         _check_sweep(con, n, seed)
-        with Path(path).open(newline="") as fh:
+        with _open_text(Path(path), "r") as fh:
             for row in csv.DictReader(fh):
                 idx = int(row["idx"])
                 x = np.array([float(row[k]) for k in NAMES])

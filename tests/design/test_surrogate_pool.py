@@ -1,0 +1,89 @@
+"""Sweep tables pooled from several stores and CSVs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hevgym.design.evaluator import evaluate_static
+from hevgym.design.space import latin_hypercube, to_unit
+from hevgym.design.sweep import (
+    export_csv,
+    import_csv,
+    load_results,
+    load_table,
+    read_csv,
+    run_sweep,
+)
+from hevgym.errors import ConfigError
+
+
+def _poly(u: np.ndarray) -> np.ndarray:
+    return 50.0 + 3.0 * u[0] - 2.0 * u[0] ** 2 * u[4] + 0.5 * u[2]
+
+
+def fake_ecms(x: np.ndarray) -> dict:
+    """Static result plus MPG values that are an exact polynomial of the design.
+
+    Designs with a small pack "fail to balance" (no MPG, an error), as ECMS can.
+    """
+    out = evaluate_static(x)
+    u = to_unit(np.atleast_2d(x))[0]
+    if u[6] < -0.9:
+        out.update(mpg_udds=None, mpg_hwfet=None, mpg_combined=None, error="did not balance")
+        return out
+    udds, hwfet = _poly(u), 40.0 + u[1] - u[3] ** 2
+    out.update(mpg_udds=udds, mpg_hwfet=hwfet, mpg_combined=0.55 * udds + 0.45 * hwfet)
+    return out
+
+
+def _same(a: dict, b: dict) -> None:
+    assert np.array_equal(a["idx"], b["idx"])
+    assert np.array_equal(a["x"], b["x"])
+    assert np.array_equal(a["feasible"], b["feasible"])
+    for key in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c"):
+        assert np.array_equal(a[key], b[key], equal_nan=True)
+    assert list(a["violations"]) == list(b["violations"])
+    assert list(a["error"]) == list(b["error"])
+
+
+@pytest.mark.parametrize("name", ["sweep.csv", "sweep.csv.gz"])
+def test_csv_reads_back_what_the_store_holds(tmp_path, name):
+    db = tmp_path / "s.db"
+    run_sweep(30, 4, db, fake_ecms, workers=1, progress=False)
+    stored = load_results(db)
+    assert np.isnan(stored["mpg_udds"]).any(), "the fixture should include unbalanced designs"
+    assert stored["violations"].shape == (30,)
+    path = export_csv(db, tmp_path / name)
+    if name.endswith(".gz"):
+        assert path.read_bytes()[:2] == b"\x1f\x8b"
+    _same(read_csv(path), stored)
+    # The compressed table resumes a sweep as the plain one does.
+    assert import_csv(path, tmp_path / "again.db", 30, 4) == 30
+    _same(load_results(tmp_path / "again.db"), stored)
+
+
+def test_load_table_pools_sweeps_and_counts_each_design_once(tmp_path):
+    run_sweep(12, 1, tmp_path / "a.db", fake_ecms, workers=1, progress=False)
+    run_sweep(8, 2, tmp_path / "b.db", fake_ecms, workers=1, progress=False)
+    csv_b = export_csv(tmp_path / "b.db", tmp_path / "b.csv.gz")
+    table = load_table(tmp_path / "a.db", csv_b)
+    assert len(table["idx"]) == 20
+    assert np.bincount(table["source"]).tolist() == [12, 8]
+    assert np.array_equal(table["x"][:12], latin_hypercube(12, 1))
+    assert np.array_equal(table["x"][12:], latin_hypercube(8, 2))
+    # A store given with its own export: every design once, from the first source.
+    again = load_table(tmp_path / "b.db", csv_b, tmp_path / "a.db")
+    assert len(again["idx"]) == 20
+    assert np.bincount(again["source"]).tolist() == [8, 0, 12]
+
+
+def test_load_table_refuses_missing_sources_and_columns(tmp_path):
+    with pytest.raises(ConfigError, match="at least one"):
+        load_table()
+    with pytest.raises(ConfigError, match=r"nowhere\.db"):
+        load_table(tmp_path / "nowhere.db")
+    bad = tmp_path / "bad.csv"
+    bad.write_text("idx,P_Ar\n0,30\n")
+    with pytest.raises(ConfigError, match=r"missing column.*T_Ar"):
+        load_table(bad)
