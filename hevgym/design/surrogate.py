@@ -154,6 +154,69 @@ def search_orders(
     return PolynomialSurrogate.fit(x[train], y[train], best), best_score, history
 
 
+def learning_curve(
+    x: np.ndarray,
+    y: np.ndarray,
+    sizes: list[int] | tuple[int, ...],
+    seed: int = 0,
+    repeats: int = 1,
+    orders: tuple[int, ...] | None = None,
+    folds: int = 5,
+) -> list[dict]:
+    """Validation residuals (Eq. 4.34) of fits on growing subsets of one pool of samples.
+
+    For each repeat ``k`` the pool is permuted with seed ``seed + k`` and, for each size
+    ``n``, the first ``n`` samples (so the subsets of one repeat are nested) go through what
+    ``hevgym design fit`` does with all of them: the order search on a seeded 80/20 split
+    (or the fixed ``orders``), then the residual pooled over ``folds`` folds with the
+    orders found. Nothing is tuned per size; the same seeds serve every size.
+
+    Returns
+    -------
+    list of dict
+        One row per (size, repeat): ``n``, ``repeat``, ``orders``, ``n_terms``,
+        ``validation_residual`` (the 80/20 split) and ``cv_residual`` (the folds).
+
+    Raises
+    ------
+    ConfigError
+        If a size is below ``2 * folds`` or above the pool, or ``repeats`` < 1.
+    """
+    y = np.asarray(y, dtype=float)
+    pool = len(y)
+    lo = max(10, 2 * int(folds))
+    bad = [n for n in sizes if not lo <= int(n) <= pool]
+    if bad:
+        raise ConfigError(f"learning-curve sizes {bad}: each must be in [{lo}, {pool}]")
+    if int(repeats) < 1:
+        raise ConfigError(f"repeats={repeats!r} must be at least 1")
+    rows = []
+    for k in range(int(repeats)):
+        s = seed + k
+        perm = np.random.default_rng(s).permutation(pool)
+        for n in sorted(int(v) for v in sizes):
+            sub = perm[:n]
+            xs, ys = x[sub], y[sub]
+            if orders is None:
+                model, res, _ = search_orders(xs, ys, seed=s)
+            else:
+                train, valid = split(n, s)
+                model = PolynomialSurrogate.fit(xs[train], ys[train], orders)
+                res = residual(model.predict(xs[valid]), ys[valid])
+            cv = cross_validated_residual(xs, ys, model.orders, folds=folds, seed=s)
+            rows.append(
+                {
+                    "n": n,
+                    "repeat": k,
+                    "orders": list(model.orders),
+                    "n_terms": model.n_terms,
+                    "validation_residual": res,
+                    "cv_residual": cv,
+                }
+            )
+    return rows
+
+
 def save(models: dict[str, PolynomialSurrogate], path) -> None:
     """Write fitted surrogates (keyed, e.g. ``mpg_udds``) as JSON."""
     import json

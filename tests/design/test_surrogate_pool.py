@@ -1,10 +1,11 @@
-"""Sweep tables pooled from several stores and CSVs."""
+"""Sweep tables pooled from several stores and CSVs; the surrogate's learning curve."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from hevgym.design import surrogate as sg
 from hevgym.design.evaluator import evaluate_static
 from hevgym.design.space import latin_hypercube, to_unit
 from hevgym.design.sweep import (
@@ -87,3 +88,32 @@ def test_load_table_refuses_missing_sources_and_columns(tmp_path):
     bad.write_text("idx,P_Ar\n0,30\n")
     with pytest.raises(ConfigError, match=r"missing column.*T_Ar"):
         load_table(bad)
+
+
+def test_learning_curve_is_capped_by_the_samples_then_exact():
+    # y needs orders (2, 0, 1, 0, 1, 0, 0): 12 terms. With 16 samples the search caps the
+    # terms at half of the 13 training samples (6), so it cannot reach them; with 200 it does.
+    x = latin_hypercube(200, 7)
+    y = np.array([_poly(u) for u in to_unit(x)])
+    rows = sg.learning_curve(x, y, [200, 16], seed=0, repeats=2)
+    assert [(r["n"], r["repeat"]) for r in rows] == [(16, 0), (200, 0), (16, 1), (200, 1)]
+    for r in rows:
+        if r["n"] == 16:
+            assert r["n_terms"] <= 6
+            assert r["validation_residual"] > 1e-3 and r["cv_residual"] > 1e-3
+        else:
+            assert r["validation_residual"] < 1e-8 and r["cv_residual"] < 1e-8
+            assert r["orders"][0] >= 2 and r["orders"][2] >= 1 and r["orders"][4] >= 1
+    # Fixed orders skip the search; the subsets of one repeat are nested.
+    fixed = sg.learning_curve(x, y, [40, 200], orders=(2, 0, 1, 0, 1, 0, 0))
+    assert all(r["orders"] == [2, 0, 1, 0, 1, 0, 0] for r in fixed)
+    assert all(r["cv_residual"] < 1e-8 for r in fixed)
+
+
+def test_learning_curve_refuses_sizes_outside_the_pool():
+    x = latin_hypercube(30, 0)
+    y = np.ones(30)
+    with pytest.raises(ConfigError, match=r"sizes \[31\].*\[10, 30\]"):
+        sg.learning_curve(x, y, [20, 31])
+    with pytest.raises(ConfigError, match="repeats"):
+        sg.learning_curve(x, y, [20], repeats=0)
