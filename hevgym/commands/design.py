@@ -85,19 +85,48 @@ def _load_ok(db):
     return rows, ok
 
 
+def _fit_sources(args: argparse.Namespace) -> list[str]:
+    sources = [*(args.db or []), *(args.csv or [])]
+    if not sources:
+        raise ConfigError("design fit needs at least one --db or --csv")
+    return sources
+
+
 def _fit(args: argparse.Namespace) -> int:
     from hevgym.design import surrogate as sg
+    from hevgym.design.sweep import load_table
 
-    rows, ok = _load_ok(args.db)
+    sources = _fit_sources(args)
+    rows = load_table(*sources)
+    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
+    if ok.sum() < 10:
+        raise ConfigError(f"{', '.join(sources)}: only {int(ok.sum())} evaluated designs")
     x = rows["x"][ok]
-    out = {"n_designs": int(ok.sum()), "models": {}}
+    fixed = tuple(int(v) for v in _floats(args.orders, 7, "orders")) if args.orders else None
+    sizes = (
+        [int(v) for v in _floats(args.learning_curve, name="learning-curve")]
+        if (args.learning_curve)
+        else []
+    )
+    out = {
+        "sources": [
+            {
+                "path": str(src),
+                "n_designs": int((rows["source"] == k).sum()),
+                "n_balanced": int((ok & (rows["source"] == k)).sum()),
+            }
+            for k, src in enumerate(sources)
+        ],
+        "n_designs": int(ok.sum()),
+        "seed": args.seed,
+        "models": {},
+    }
     models = {}
     for key in ("mpg_udds", "mpg_hwfet", "mpg_combined"):
         y = rows[key][ok]
-        if args.orders:
-            orders = tuple(int(v) for v in _floats(args.orders, 7, "orders"))
+        if fixed:
             train, valid = sg.split(len(y), args.seed)
-            model = sg.PolynomialSurrogate.fit(x[train], y[train], orders)
+            model = sg.PolynomialSurrogate.fit(x[train], y[train], fixed)
             res = sg.residual(model.predict(x[valid]), y[valid])
         else:
             model, res, _ = sg.search_orders(x, y, seed=args.seed)
@@ -113,6 +142,16 @@ def _fit(args: argparse.Namespace) -> int:
             f"{key}: orders {model.orders} terms {model.n_terms} residual {res:.4f} "
             f"(5-fold {cv:.4f})"
         )
+        if sizes:
+            curve = sg.learning_curve(
+                x, y, sizes, seed=args.seed, repeats=args.repeats, orders=fixed
+            )
+            out.setdefault("learning_curve", {})[key] = curve
+            for row in curve:
+                print(
+                    f"  n={row['n']:>5} repeat {row['repeat']}: orders {tuple(row['orders'])} "
+                    f"residual {row['validation_residual']:.4f} (5-fold {row['cv_residual']:.4f})"
+                )
     out["table_4_4_orders"] = list(sg.TABLE_4_4_ORDERS)
     sg.save(models, args.out)
     out["surrogate_path"] = str(args.out)
@@ -270,10 +309,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_sweep)
 
     p = dsub.add_parser("fit", help="fit the polynomial surrogate (Eq. 4.27-4.34)")
-    p.add_argument("--db", required=True)
+    p.add_argument("--db", action="append", help="sweep database (repeat to pool several sweeps)")
+    p.add_argument(
+        "--csv", action="append", help="exported sweep table, .csv or .csv.gz (repeatable)"
+    )
     p.add_argument("--out", default="surrogate.json")
     p.add_argument("--orders", default=None, help="r_1..r_7; default: search")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="seed of the split, folds and subsets")
+    p.add_argument(
+        "--learning-curve",
+        default=None,
+        metavar="SIZES",
+        help="also fit on random subsets of these sizes (e.g. 240,480,960), five folds each",
+    )
+    p.add_argument("--repeats", type=int, default=1, help="subset draws per learning-curve size")
     add_json_argument(p)
     p.set_defaults(func=_fit)
 

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
+from hevgym.cli import main
 from hevgym.design import surrogate as sg
 from hevgym.design.evaluator import evaluate_static
 from hevgym.design.space import latin_hypercube, to_unit
@@ -117,3 +120,28 @@ def test_learning_curve_refuses_sizes_outside_the_pool():
         sg.learning_curve(x, y, [20, 31])
     with pytest.raises(ConfigError, match="repeats"):
         sg.learning_curve(x, y, [20], repeats=0)
+
+
+def test_design_fit_pools_stores_and_csvs_and_reports_the_curve(tmp_path, capsys):
+    run_sweep(150, 1, tmp_path / "a.db", fake_ecms, workers=1, progress=False)
+    run_sweep(100, 2, tmp_path / "b.db", fake_ecms, workers=1, progress=False)
+    csv_b = export_csv(tmp_path / "b.db", tmp_path / "b.csv")
+    out = tmp_path / "fit.json"
+    rc = main(
+        ["design", "fit", "--db", str(tmp_path / "a.db"), "--csv", str(csv_b),
+         "--out", str(tmp_path / "s.json"), "--learning-curve", "60,120",
+         "--json", str(out)]
+    )  # fmt: skip
+    assert rc == 0
+    data = json.loads(out.read_text())
+    balanced = [s["n_balanced"] for s in data["sources"]]
+    assert [s["n_designs"] for s in data["sources"]] == [150, 100]
+    assert 0 < balanced[0] < 150 and 0 < balanced[1] < 100
+    assert data["n_designs"] == sum(balanced)
+    assert data["models"]["mpg_udds"]["cv5_residual"] < 1e-8
+    curve = data["learning_curve"]["mpg_udds"]
+    assert [r["n"] for r in curve] == [60, 120]
+    assert curve[-1]["cv_residual"] < 1e-8
+    assert "n=  120" in capsys.readouterr().out
+    assert main(["design", "fit", "--out", str(tmp_path / "s.json")]) == 2
+    assert "at least one --db or --csv" in capsys.readouterr().err
