@@ -147,10 +147,18 @@ def _fit(args: argparse.Namespace) -> int:
                 x, y, sizes, seed=args.seed, repeats=args.repeats, orders=fixed
             )
             out.setdefault("learning_curve", {})[key] = curve
+            out.setdefault("learning_curve_summary", {})[key] = sg.summarise_curve(curve)
             for row in curve:
                 print(
                     f"  n={row['n']:>5} repeat {row['repeat']}: orders {tuple(row['orders'])} "
                     f"residual {row['validation_residual']:.4f} (5-fold {row['cv_residual']:.4f})"
+                )
+            for row in out["learning_curve_summary"][key]:
+                v, c = row["validation_residual"], row["cv_residual"]
+                print(
+                    f"  n={row['n']:>5} median of {row['repeats']}: residual {v['median']:.4f} "
+                    f"({v['min']:.4f}-{v['max']:.4f}), 5-fold {c['median']:.4f} "
+                    f"({c['min']:.4f}-{c['max']:.4f})"
                 )
     out["table_4_4_orders"] = list(sg.TABLE_4_4_ORDERS)
     sg.save(models, args.out)

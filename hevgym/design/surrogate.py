@@ -217,6 +217,19 @@ def learning_curve(
     return rows
 
 
+def summarise_curve(rows: list[dict]) -> list[dict]:
+    """Per size of a :func:`learning_curve`: median, least and greatest of both residuals."""
+    out = []
+    for n in sorted({r["n"] for r in rows}):
+        at = [r for r in rows if r["n"] == n]
+        row: dict = {"n": n, "repeats": len(at)}
+        for key in ("validation_residual", "cv_residual"):
+            v = np.array([r[key] for r in at], dtype=float)
+            row[key] = {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max())}
+        out.append(row)
+    return out
+
+
 def save(models: dict[str, PolynomialSurrogate], path) -> None:
     """Write fitted surrogates (keyed, e.g. ``mpg_udds``) as JSON."""
     import json

@@ -113,6 +113,20 @@ def test_learning_curve_is_capped_by_the_samples_then_exact():
     assert all(r["cv_residual"] < 1e-8 for r in fixed)
 
 
+def test_curve_summary_takes_median_and_range_per_size():
+    rows = [
+        {"n": 50, "validation_residual": v, "cv_residual": 2 * v} for v in (0.03, 0.01, 0.02)
+    ] + [{"n": 20, "validation_residual": 0.05, "cv_residual": 0.07}]
+    summary = sg.summarise_curve(rows)
+    assert [r["n"] for r in summary] == [20, 50]
+    assert summary[1]["repeats"] == 3
+    assert summary[1]["validation_residual"] == pytest.approx(
+        {"median": 0.02, "min": 0.01, "max": 0.03}
+    )
+    assert summary[1]["cv_residual"] == pytest.approx({"median": 0.04, "min": 0.02, "max": 0.06})
+    assert summary[0]["cv_residual"]["median"] == 0.07
+
+
 def test_learning_curve_refuses_sizes_outside_the_pool():
     x = latin_hypercube(30, 0)
     y = np.ones(30)
@@ -142,6 +156,8 @@ def test_design_fit_pools_stores_and_csvs_and_reports_the_curve(tmp_path, capsys
     curve = data["learning_curve"]["mpg_udds"]
     assert [r["n"] for r in curve] == [60, 120]
     assert curve[-1]["cv_residual"] < 1e-8
+    summary = data["learning_curve_summary"]["mpg_hwfet"]
+    assert [r["n"] for r in summary] == [60, 120] and summary[0]["repeats"] == 1
     assert "n=  120" in capsys.readouterr().out
     assert main(["design", "fit", "--out", str(tmp_path / "s.json")]) == 2
     assert "at least one --db or --csv" in capsys.readouterr().err
