@@ -35,6 +35,17 @@ def _states(pt: EECVT, rng: np.random.Generator, n: int):
     return pt.demand(v0, v1, 1.0, rng.uniform(-0.03, 0.03, n)), soc, on, w, t
 
 
+def _window_states(pt: EECVT, rng: np.random.Generator, n: int, accel, u_max: float):
+    """Speeds up to 30 m/s with speed changes in ``accel`` [m/s per step], SOC anywhere in
+    its window, engine commands of actions in [-1, u_max], grades within 5 %."""
+    bp = pt.vehicle.battery
+    v0 = rng.uniform(0.0, 30.0, n)
+    v1 = np.maximum(v0 + rng.uniform(*accel, n), 0.0)
+    soc = rng.uniform(bp.soc_min, bp.soc_max, n)
+    on, w, t = pt.engine_command(rng.uniform(-1.0, u_max, n))
+    return pt.demand(v0, v1, 1.0, rng.uniform(-0.05, 0.05, n)), soc, on, w, t
+
+
 def test_single_value_steps_equal_their_batch_elements_where_the_engine_is_derated(pt):
     d, soc, on, w, t = _states(pt, np.random.default_rng(11), 600)
     batch = pt.step(d, soc, on, w, t, 1.0)
@@ -103,13 +114,8 @@ def test_single_value_steps_equal_their_batch_elements_across_the_soc_window(pt)
     braking, every field equals the batch's."""
     rng = np.random.default_rng(13)
     n = 800
-    bp = pt.vehicle.battery
-    v0 = rng.uniform(0.0, 30.0, n)
-    v1 = np.maximum(v0 + rng.uniform(-4.0, 2.5, n), 0.0)
-    soc = rng.uniform(bp.soc_min, bp.soc_max, n)
-    soc[: n // 4] = bp.soc_max - rng.uniform(0.0, 1e-3, n // 4)
-    on, w, t = pt.engine_command(rng.uniform(-1.0, 1.0, n))
-    d = pt.demand(v0, v1, 1.0, rng.uniform(-0.05, 0.05, n))
+    d, soc, on, w, t = _window_states(pt, rng, n, (-4.0, 2.5), 1.0)
+    soc[: n // 4] = pt.vehicle.battery.soc_max - rng.uniform(0.0, 1e-3, n // 4)
     batch = pt.step(d, soc, on, w, t, 1.0)
     charge = (batch.flags & E.BATTERY_CHARGE_LIMIT) != 0
     brake = (batch.flags & E.FRICTION_BRAKE) != 0
@@ -167,13 +173,9 @@ def test_single_value_steps_place_the_need_against_b_s_bounds_by_bus_power(pt, m
     rng = np.random.default_rng(15)
     n = 900
     bp = pt.vehicle.battery
-    v0 = rng.uniform(0.0, 30.0, n)
-    v1 = np.maximum(v0 + rng.uniform(-3.0, 3.5, n), 0.0)
-    soc = rng.uniform(bp.soc_min, bp.soc_max, n)
+    d, soc, on, w, t = _window_states(pt, rng, n, (-3.0, 3.5), 0.8)
     soc[: n // 3] = bp.soc_min + rng.uniform(0.0, 2e-4, n // 3)  # discharge window tight
     soc[n // 3 : n // 2] = bp.soc_max - rng.uniform(0.0, 1e-4, n // 2 - n // 3)  # charge
-    on, w, t = pt.engine_command(rng.uniform(-1.0, 0.8, n))
-    d = pt.demand(v0, v1, 1.0, rng.uniform(-0.05, 0.05, n))
     batch = pt.step(d, soc, on, w, t, 1.0)
     inversions, verdicts, derates = [], [], []
     inverse, place, derate = EECVT._b_discharge_bound, EECVT._b_against_budgets, EECVT._derate
