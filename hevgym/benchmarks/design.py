@@ -2,8 +2,12 @@
 
 Target (issue): the dissertation's 40,000-design study in one hour on two cores, i.e.
 about 11 designs/s, against the roughly 55 CPU-days its 2 CPU-minutes per design imply.
-The designs are the first ones of the documented 240-design sweep (seed 0), so the sample
-holds easy designs and ones ECMS cannot balance in about the sweep's proportion.
+``sweep_throughput_2_workers`` takes the first 8 designs of the documented 240-design sweep
+(seed 0): all balance at ECMS's first confirmation, so it measures the evaluator on easy
+designs. ``sweep_throughput_representative`` takes every 40th design of the shipped
+1,920-design sweep (seed 1): 48 designs whose mix (6 that ECMS cannot balance, 0.93 s mean
+wall time in that sweep against its 0.88 s) is the whole sweep's, the rate a sizing study
+sees.
 """
 
 from __future__ import annotations
@@ -13,13 +17,28 @@ from concurrent.futures import ProcessPoolExecutor
 
 N_DESIGNS = 8
 SWEEP_N, SWEEP_SEED = 240, 0
+# docs/results/design/sweep_udds_hwfet_1920_seed1.csv.gz: every 40th of its designs.
+REPRESENTATIVE_N, REPRESENTATIVE_SEED, REPRESENTATIVE_STRIDE = 1920, 1, 40
 
 
 def _throughput(n: int = N_DESIGNS, workers: int = 2) -> dict[str, float]:
-    from hevgym.design.evaluator import evaluate_design
     from hevgym.design.space import latin_hypercube
 
-    designs = latin_hypercube(SWEEP_N, SWEEP_SEED)[:n]
+    return _rate(latin_hypercube(SWEEP_N, SWEEP_SEED)[:n], workers)
+
+
+def _representative(workers: int = 2) -> dict[str, float]:
+    from hevgym.design.space import latin_hypercube
+
+    designs = latin_hypercube(REPRESENTATIVE_N, REPRESENTATIVE_SEED)[::REPRESENTATIVE_STRIDE]
+    return _rate(designs, workers)
+
+
+def _rate(designs, workers: int) -> dict[str, float]:
+    """Designs per second of ``evaluate_design`` over ``designs`` on a process pool."""
+    from hevgym.design.evaluator import evaluate_design
+
+    n = len(designs)
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as pool:
         results = list(pool.map(evaluate_design, designs))
@@ -48,4 +67,5 @@ def _single() -> dict[str, float]:
 BENCHMARKS = [
     ("design.evaluate_one_design_udds_hwfet", _single),
     ("design.sweep_throughput_2_workers", _throughput),
+    ("design.sweep_throughput_representative", _representative),
 ]
