@@ -359,7 +359,12 @@ def check_action(action: Any, n: int, batch: int | None) -> tuple[Any, Any]:
         # One env's array: the checks and clip on Python floats (a tenth of the array
         # calls' cost on a handful of entries); anything else takes the path below.
         values = action.tolist()
-        if all(type(x) is float and math.isfinite(x) for x in values):
+        if n == 1:  # the power split: one number, finite (NaN fails both comparisons)
+            x = values[0]
+            if type(x) is float and -math.inf < x < math.inf:
+                c = min(max(x, -1.0), 1.0)
+                return [c], c != x
+        elif all(type(x) is float and math.isfinite(x) for x in values):
             clipped = [min(max(x, -1.0), 1.0) for x in values]
             return clipped, clipped != values
     try:

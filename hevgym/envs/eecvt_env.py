@@ -275,7 +275,10 @@ class EECVTEnv(gym.Env):
         else:
             r = self.powertrain.step(d, self._soc, on, w_e, t_e, self.dt_s)
 
-        info: dict[str, Any] = dict(zip(C.INFO_KEYS, map(float, C.INFO_GETTER(r)), strict=True))
+        values = C.INFO_GETTER(r)
+        if type(r.speed_mps) is not float:  # a power split's or failure mode's 0-d arrays
+            values = map(float, values)  # (the EECVT's single-value step gives floats)
+        info: dict[str, Any] = dict(zip(C.INFO_KEYS, values, strict=True))
         flags = int(r.flags)
         info["limit_flags"] = flags
         info["limit_names"] = C.flag_names(flags)

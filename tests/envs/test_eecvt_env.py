@@ -450,5 +450,7 @@ def test_benchmark_architectures_drive_the_same_env(architecture):
         obs, reward, _, _, info = env.step(np.array([0.2], dtype=np.float32))
         assert env.observation_space.contains(obs) and np.isfinite(reward)
     assert info["fuel_g"] > 0.0
+    # Its single-value step gives 0-d arrays (the EECVT's gives floats): info holds floats.
+    assert all(type(info[k]) is float for k in C.INFO_KEYS if k not in ("limit_flags", "engine_on"))
     with pytest.raises(ConfigError, match="architecture"):
         EECVTEnv(architecture="bp9")
