@@ -334,6 +334,13 @@ class _Candidates:
     def __init__(self, pt: EECVT, tr: _Trace, acts: np.ndarray, soc_ref: float) -> None:
         self.pt, self.tr, self.acts = pt, tr, acts
         self.on, self.w, self.t = pt.engine_command(acts)
+        # Candidates with one engine command (every level below the engine's least power
+        # is "engine off": about one in eight) are one candidate to the step, which is
+        # elementwise: each distinct command is stepped once and its values copied to its
+        # duplicates (see _distinct_commands).
+        self.canon, self.distinct, inverse = _distinct_commands(self.on, self.w, self.t)
+        self.is_canon = self.canon == np.arange(acts.size)
+        on_u, w_u, t_u = self.on[self.distinct], self.w[self.distinct], self.t[self.distinct]
         n, c = tr.v.size - 1, acts.size
         self.fuel = np.empty((n, c))
         self.p_bus = np.empty((n, c))
@@ -347,13 +354,14 @@ class _Candidates:
         for lo in range(0, n, chunk):
             sl = slice(lo, min(n, lo + chunk))
             d = expand_demand(demand_at(tr.demand, sl))
-            r = pt.step(d, soc_ref, self.on, self.w, self.t, tr.dt)
-            self.fuel[sl], self.p_bus[sl] = r.fuel_g, r.battery_power_w
-            self.speed[sl], self.err[sl] = r.speed_mps, r.speed_error_mps
-            self.infeas[sl] = infeasibility_g(r)
-            self.limited[sl] = (r.flags & _SOC_LIMITED) != 0
-            self.boundable[sl] = (r.flags & (SHORTFALL | BATTERY_DISCHARGE_LIMIT)) == 0
-            w_e[sl] = r.engine_speed_rad_s
+            r = pt.step(d, soc_ref, on_u, w_u, t_u, tr.dt)
+            self.fuel[sl], self.p_bus[sl] = r.fuel_g[:, inverse], r.battery_power_w[:, inverse]
+            self.speed[sl], self.err[sl] = r.speed_mps[:, inverse], r.speed_error_mps[:, inverse]
+            self.infeas[sl] = infeasibility_g(r)[:, inverse]
+            flags = r.flags[:, inverse]
+            self.limited[sl] = (flags & _SOC_LIMITED) != 0
+            self.boundable[sl] = (flags & (SHORTFALL | BATTERY_DISCHARGE_LIMIT)) == 0
+            w_e[sl] = r.engine_speed_rad_s[:, inverse]
         # Lower bound of a limited candidate's fuel (see _rows): the Willans line at the
         # indicated efficiency of zero load, the highest at each speed (Eq. 4.12).
         eng = pt.vehicle.engine
@@ -523,7 +531,9 @@ class _Candidates:
             skip = lb > best_b + 1e-9 * np.abs(best_b) + 1e-9
             exact[kb[skip], fb[skip], jb[skip]] = False
             cost[kb[skip], fb[skip], jb[skip]] = np.inf
-        k, f, j = np.nonzero(exact)
+        # A duplicate command's element has its canonical one's values throughout (the same
+        # inputs everywhere above): only the canonical one is stepped, its cost copied.
+        k, f, j = np.nonzero(exact & self.is_canon)
         if k.size:
             ks = k + sl.start
             d = pt.demand(v0[k, f], tr.v[1:][ks], tr.dt, tr.g[ks])
@@ -533,6 +543,8 @@ class _Candidates:
                 + battery_fuel_equivalent_g(pt, r.energy_battery_j, weight[k, f])
                 + infeasibility_g(r)
             )
+            if self.distinct.size < self.acts.size:
+                cost = cost[..., self.canon]
         # The chosen candidates: their reference values, with the battery's response at the
         # actual SOC (the same arithmetic as above, on the chosen elements only), replaced by
         # the exact step where the chosen candidate was stepped.
@@ -551,6 +563,25 @@ class _Candidates:
             speed[kc, fc], soc_next[kc, fc] = r.speed_mps[chosen], r.soc[chosen]
             reused[kc, fc] = False
         return self.acts[best], fuel, err, soc_next, speed, best, reused
+
+
+def _distinct_commands(on: np.ndarray, w: np.ndarray, t: np.ndarray):
+    """Candidates by engine command: ``(canon, distinct, inverse)``.
+
+    ``canon[j]`` is the lowest index with candidate ``j``'s command ``(on, w, t)`` (bit for
+    bit), ``distinct`` the indices that are their own ``canon`` (ascending) and
+    ``inverse[j]`` the position of ``canon[j]`` in ``distinct``. :meth:`EECVT.step` is
+    elementwise, so equal commands give equal steps: ECMS's least-cost choice (the lowest
+    index among equal costs) is then always a ``distinct`` candidate.
+    """
+    canon = np.arange(on.size)
+    seen: dict[tuple, int] = {}
+    bits = (np.asarray(x, dtype=float).view(np.int64).tolist() for x in (w, t))
+    for j, key in enumerate(zip(np.asarray(on).tolist(), *bits, strict=True)):
+        canon[j] = seen.setdefault(key, j)  # bit patterns: 0.0 and -0.0 stay apart
+    distinct = np.flatnonzero(canon == np.arange(on.size))
+    inverse = np.searchsorted(distinct, canon)
+    return canon, distinct, inverse
 
 
 def _relaxation(pt, tr: _Trace, s, penalty, acts, soc0, guess, vguess, max_sweeps, cands=None):

@@ -258,3 +258,52 @@ def test_trailing_stretches_settle_between_sweeps():
         np.testing.assert_allclose(run.speed_mps, slow.speed_mps, rtol=0, atol=1e-12)
         np.testing.assert_allclose(run.soc, slow.soc, rtol=0, atol=1e-12)
     assert fast.sweeps < jacobi.sweeps
+
+
+def test_one_engine_command_is_stepped_once(monkeypatch):
+    """Every level below the engine's least power is "engine off": those candidates share
+    one command and are stepped once, their values copied. The reference steps and the
+    runs (exact steps of those candidates included) are bit for bit those of stepping
+    every candidate."""
+    import baselines.ecms as ecms
+    from hevgym.design.space import latin_hypercube, vehicle_for_design
+
+    pt = EECVT(vehicle_for_design(latin_hypercube(240, 0)[3]))
+    acts = np.linspace(-1.0, 1.0, 41)
+    on, w, t = pt.engine_command(acts)
+    canon, distinct, inverse = ecms._distinct_commands(on, w, t)
+    off = np.flatnonzero(~on)
+    assert off.size >= 2 and np.all(canon[off] == off[0])
+    np.testing.assert_array_equal(distinct, np.r_[off[0], np.flatnonzero(on)])
+    np.testing.assert_array_equal(distinct[inverse], canon)
+    # Bit patterns: 0.0 and -0.0 are two commands.
+    pair = ecms._distinct_commands(np.ones(2, bool), np.array([0.0, -0.0]), np.ones(2))
+    np.testing.assert_array_equal(pair[0], [0, 1])
+
+    def every(on, w, t):
+        idx = np.arange(np.size(on))
+        return idx, idx, idx
+
+    sl = _slice("udds", 0, 400)
+    s = np.array([2.4, 2.8, 3.3])
+    tr = ecms._trace(pt, sl)
+    soc0 = pt.vehicle.soc_initial
+    once = ecms._Candidates(pt, tr, acts, soc0)
+    fast = run_ecms(pt, sl, s, actions=acts)
+    stepped = []
+    step = EECVT.step
+
+    def counted(self, d, soc, on_, *args):
+        stepped.append(int(np.count_nonzero(~np.asarray(on_))))
+        return step(self, d, soc, on_, *args)
+
+    monkeypatch.setattr(EECVT, "step", counted)
+    run_ecms(pt, sl, s, actions=acts)
+    assert sum(stepped[1:]) > 0  # exact steps of engine-off candidates did occur
+    monkeypatch.setattr(ecms, "_distinct_commands", every)
+    each = ecms._Candidates(pt, tr, acts, soc0)
+    for name in ("fuel", "p_bus", "speed", "err", "infeas", "limited", "boundable"):
+        np.testing.assert_array_equal(getattr(once, name), getattr(each, name))
+    slow = run_ecms(pt, sl, s, actions=acts)
+    for name in ("actions", "soc", "fuel_g", "speed_error_mps", "speed_mps"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
