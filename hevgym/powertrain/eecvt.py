@@ -979,12 +979,21 @@ class EECVT:
                 if not self._derate_ok_one(first, sub, shaft, t_env_b, idle_b, coeffs_b):
                     return 0.0, None
             else:
-                ok = self._derate_ok(np.stack(probes, axis=1), [x[:, None] for x in sub],
+                ok = self._derate_ok(np.stack(probes[:2], axis=1), [x[:, None] for x in sub],
                                      shaft[:, None], t_env_b[:, None], idle_b[:, None],
                                      (a_b[:, None], d_b[:, None]))  # fmt: skip
-                ok0, ok1, ok2 = ok[:, 0], ok[:, 1], ok[:, 2]
+                ok0, ok1 = ok[:, 0], ok[:, 1]
                 confirmed = ok0 & ~ok1 & (cand >= first) & (cand < hi)
-                none = ~ok2 & ~confirmed
+                # The smallest midpoint's test matters only where the candidate is not
+                # confirmed (``none`` is false wherever it is): it runs there alone, the
+                # same elementwise test as on the whole batch.
+                none = np.zeros(confirmed.shape, dtype=bool)
+                rest = np.flatnonzero(~confirmed)
+                if rest.size:
+                    none[rest] = ~self._derate_ok(
+                        first[rest], [x[rest] for x in sub], shaft[rest], t_env_b[rest],
+                        idle_b[rest], (a_b[rest], d_b[rest]),
+                    )  # fmt: skip
                 cand = np.where(none, 0.0, cand)
                 good = none | confirmed
         if one:  # the tests above did not confirm the candidate: the bisection decides
@@ -1138,15 +1147,18 @@ class EECVT:
                 np.broadcast_to(x, conflict.shape)[idx] for x in (w_d, w_a, p_dis_max, p_chg_max)
             ]
             shaft = np.broadcast_to(d.shaft_torque_nm, conflict.shape)[idx]
-            t_e[idx] = self._derate_engine(hi, sub, shaft)
-            # B's bounds again where the engine torque changed (elementwise: the same
-            # values a full recomputation gives; the envelope does not depend on T_E).
+            # B's terms at the derated elements' shaft speeds (elementwise: the values
+            # _b_side computes on those speeds alone; they do not depend on T_E), for the
+            # derate and for B's bounds again where the engine torque changed.
             b_sub = tuple(
                 tuple(np.broadcast_to(y, conflict.shape)[idx] for y in x)
                 if isinstance(x, tuple)
                 else np.broadcast_to(x, conflict.shape)[idx]
                 for x in b_side
             )
+            # (A single shaft speed's terms are formed in scalar arithmetic: the derate
+            # forms its own on the array, as ever.)
+            t_e[idx] = self._derate_engine(hi, sub, shaft, b_sub if _ndim(w_d) else None)
             _, hi_s, lo_s, binds_s = self.b_torque_bounds(
                 sub[0], sub[1], t_e[idx], *sub[2:], b_side=b_sub
             )

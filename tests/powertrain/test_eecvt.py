@@ -267,9 +267,9 @@ def _derate_cases(pt: EECVT, monkeypatch, seeds=range(3)):
     seen = []
     derate = EECVT._derate_engine
 
-    def record(self, hi, sub, shaft):
+    def record(self, hi, sub, shaft, b_side=None):
         seen.append((hi.copy(), [x.copy() for x in sub], shaft.copy()))
-        return derate(self, hi, sub, shaft)
+        return derate(self, hi, sub, shaft, b_side)
 
     monkeypatch.setattr(EECVT, "_derate_engine", record)
     for seed in seeds:
@@ -340,6 +340,22 @@ def test_one_element_derate_equals_its_batch_element(pt, monkeypatch):
             assert ok and [type(x) for x in at_t] == [type(x) for x in want]
             assert all(x == y for x, y in zip(at_t, want, strict=True))
     assert kinds == {"zero", "candidate", "bisection"}
+
+
+def test_batch_derate_with_b_terms_given_equals_its_own(pt, monkeypatch):
+    """The step hands the derate B's terms at the derated elements' shaft speeds (a subset
+    of the batch's): the torques are those the derate gets forming them itself, bit for
+    bit, and each element's is its single-element derate's (whose smallest-midpoint test
+    runs only where the candidate is not confirmed, as the batch's now does)."""
+    hi, sub, shaft = _derate_cases(pt, monkeypatch)
+    own = pt._derate_engine(hi, sub, shaft)
+    b_side = pt._b_side(sub[0])
+    given = pt._derate_engine(hi, sub, shaft, b_side)
+    np.testing.assert_array_equal(given, own)
+    for i in range(0, hi.size, 7):
+        t, _ = pt._derate(float(hi[i]), [float(x[i]) for x in sub], float(shaft[i]))
+        assert t == own[i]
+    assert np.any(own == 0.0) and np.any(own > 0.0)
 
 
 def test_lazy_derate_test_equals_the_full_one(pt, monkeypatch):
