@@ -132,6 +132,14 @@ def _ndim(x) -> int:
     return getattr(x, "ndim", 0)
 
 
+def _at(x, shape: tuple[int, ...], idx) -> np.ndarray:
+    """``np.broadcast_to(x, shape)[idx]`` (the same values, a copy), without
+    ``np.broadcast_to``'s cost where ``x`` is an array of that shape already."""
+    if type(x) is np.ndarray and x.shape == shape:
+        return x[idx]
+    return np.broadcast_to(x, shape)[idx]
+
+
 def _remembered(memo: dict, machine, w_d, compute):
     """``compute()``'s values for a single nonzero shaft speed ``w_d``, remembered in ``memo``.
 
@@ -1143,17 +1151,14 @@ class EECVT:
             t_e = np.array(np.broadcast_to(t_e, conflict.shape), dtype=float)
             idx = np.nonzero(conflict)
             hi = t_e[idx].copy()
-            sub = [
-                np.broadcast_to(x, conflict.shape)[idx] for x in (w_d, w_a, p_dis_max, p_chg_max)
-            ]
-            shaft = np.broadcast_to(d.shaft_torque_nm, conflict.shape)[idx]
+            shape = conflict.shape
+            sub = [_at(x, shape, idx) for x in (w_d, w_a, p_dis_max, p_chg_max)]
+            shaft = _at(d.shaft_torque_nm, shape, idx)
             # B's terms at the derated elements' shaft speeds (elementwise: the values
             # _b_side computes on those speeds alone; they do not depend on T_E), for the
             # derate and for B's bounds again where the engine torque changed.
             b_sub = tuple(
-                tuple(np.broadcast_to(y, conflict.shape)[idx] for y in x)
-                if isinstance(x, tuple)
-                else np.broadcast_to(x, conflict.shape)[idx]
+                tuple(_at(y, shape, idx) for y in x) if isinstance(x, tuple) else _at(x, shape, idx)
                 for x in b_side
             )
             # (A single shaft speed's terms are formed in scalar arithmetic: the derate
