@@ -5,9 +5,9 @@ about 11 designs/s, against the roughly 55 CPU-days its 2 CPU-minutes per design
 ``sweep_throughput_2_workers`` takes the first 8 designs of the documented 240-design sweep
 (seed 0): all balance at ECMS's first confirmation, so it measures the evaluator on easy
 designs. ``sweep_throughput_representative`` takes every 40th design of the shipped
-1,920-design sweep (seed 1): 48 designs whose mix (6 that ECMS cannot balance, 0.93 s mean
-wall time in that sweep against its 0.88 s) is the whole sweep's, the rate a sizing study
-sees.
+1,920-design sweep (seed 1): 48 designs whose mean wall time in that sweep (0.93 s) is the
+whole sweep's (0.88 s), the rate a sizing study sees; 6 of them ECMS cannot balance (12.5 %
+against the sweep's 6.6 %, all of the kind that does not reach the band in 30 passes).
 """
 
 from __future__ import annotations
