@@ -1137,8 +1137,7 @@ class EECVT:
             # gives the need exactly and the bound's inversion is not needed; B's bus power
             # there is the step's. The margin is far above the inversion's round-off.
             p_eb = machine_model.electrical_power_w(self.vehicle.machine_b, need, w_d)
-            budget_hi = p_dis_max - p_ea - self.vehicle.accessory_power_w
-            if p_eb <= budget_hi - 1e-6 * (1.0 + abs(budget_hi)):
+            if self._clearly_within_discharge(p_eb, p_dis_max, p_ea):
                 flags = ops.where(
                     (need < t_lo_batt) & (t_lo_batt > -t_env) & binds, BATTERY_CHARGE_LIMIT, 0
                 )
@@ -1187,6 +1186,13 @@ class EECVT:
             flags = flags | np.zeros(t_b.shape, dtype=np.int64)
         return t_b, t_brk, t_e, flags, p_ea, None
 
+    def _clearly_within_discharge(self, p_eb, p_dis_max, p_ea) -> bool:
+        """Whether B's bus power ``p_eb`` lies below the most B may draw (the discharge
+        limit less A's power and the accessories) by a margin of 1e-6 of that budget, far
+        above the discharge bound's round-off: B's torque is then below that bound."""
+        budget_hi = p_dis_max - p_ea - self.vehicle.accessory_power_w
+        return p_eb <= budget_hi - 1e-6 * (1.0 + abs(budget_hi))
+
     def _b_against_budgets(self, need, w_d, p_ea, p_dis_max, p_chg_max, coeffs_b):
         """Where one element's need lies against B's battery bounds, from B's bus power at
         the need alone: ``(verdict, p_eb)`` with verdict 1 inside both bounds, -1 below the
@@ -1212,8 +1218,7 @@ class EECVT:
         budget_lo = -p_chg_max - p_ea - v.accessory_power_w
         tol_lo = 1e-6 * (1.0 + abs(budget_lo))
         if p_eb >= budget_lo + tol_lo:
-            budget_hi = p_dis_max - p_ea - v.accessory_power_w
-            return (1 if p_eb <= budget_hi - 1e-6 * (1.0 + abs(budget_hi)) else 0), p_eb
+            return (1 if self._clearly_within_discharge(p_eb, p_dis_max, p_ea) else 0), p_eb
         # 1e-8 N·m above the need the power is still below the budget (the slope there is
         # at most this): the charge bound lies more than 1e-8 N·m above the need.
         slope = w_d + mb.efficiency_penalty * w_d + 2.0 * a_b * (abs(need) + 1.0)
