@@ -275,10 +275,8 @@ class EECVTEnv(gym.Env):
         else:
             r = self.powertrain.step(d, self._soc, on, w_e, t_e, self.dt_s)
 
-        values = C.INFO_GETTER(r)
-        if type(r.speed_mps) is not float:  # a power split's or failure mode's 0-d arrays
-            values = map(float, values)  # (the EECVT's single-value step gives floats)
-        info: dict[str, Any] = dict(zip(C.INFO_KEYS, values, strict=True))
+        # One value's step gives floats (engine_on and the flags are replaced below).
+        info: dict[str, Any] = dict(zip(C.INFO_KEYS, C.INFO_GETTER(r), strict=True))
         flags = int(r.flags)
         info["limit_flags"] = flags
         info["limit_names"] = C.flag_names(flags)

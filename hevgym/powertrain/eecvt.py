@@ -87,11 +87,25 @@ FLAG_NAMES = {
 
 
 def _one_value(x):
-    """A field of a single-value step: a Python float (from a NumPy scalar or 0-d array),
-    a boolean as a NumPy boolean."""
+    """A field of a single-value step: a Python float (from a NumPy scalar or an array of
+    one element), a boolean as a NumPy boolean."""
+    if type(x) is np.ndarray:
+        x = x.reshape(())[()]
     if type(x) is np.bool_ or type(x) is bool:
         return np.bool_(x)
     return float(x)
+
+
+def single_value_result(values) -> StepResult:
+    """The :class:`StepResult` of one value from :func:`step_result_values`'s fields:
+    Python floats, ``engine_on`` a NumPy boolean, ``flags`` a 0-d int64 array. Shared by
+    :meth:`EECVT.step` and the power splits."""
+    fields = [x if type(x) is float else _one_value(x) for x in values]
+    flags = values[25]
+    if type(flags) is not np.ndarray or flags.shape != () or flags.dtype != np.int64:
+        flags = np.asarray(flags, dtype=np.int64).reshape(())
+    fields[25] = flags
+    return StepResult._make(fields)
 
 
 def _broadcast(x, shape: tuple[int, ...]) -> np.ndarray:
@@ -211,8 +225,9 @@ class Demand(NamedTuple):
 class StepResult(NamedTuple):
     """Every signal of one quasi-static step; energies are over the step [J].
 
-    Fields have the step's batch shape; :meth:`EECVT.step` of a single value gives Python
-    floats (``engine_on`` a NumPy boolean, ``flags`` a 0-d integer array).
+    Fields have the step's batch shape; the step of a single value gives Python floats
+    (``engine_on`` a NumPy boolean, ``flags`` a 0-d integer array; see
+    :func:`single_value_result`).
     """
 
     speed_mps: np.ndarray  # achieved speed at the end of the step
@@ -603,10 +618,8 @@ class EECVT:
             soc_next=soc + batt.soc_rate_per_s * dt, kinetic_j=kinetic,
             final_drive_speed_rad_s=w_d, accessory_power_w=v.accessory_power_w,
         )  # fmt: skip
-        if not shape:  # one value: floats (booleans and the flags as they are)
-            fields = [x if type(x) is float else _one_value(x) for x in values]
-            fields[25] = flags
-            return StepResult._make(fields)
+        if not shape:
+            return single_value_result(values)
         fields = [_broadcast(x, shape) for x in values]
         fields[5], fields[25] = on, flags  # already of the full shape
         return StepResult._make(fields)

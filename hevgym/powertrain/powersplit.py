@@ -64,6 +64,7 @@ from hevgym.powertrain.eecvt import (
     SHORTFALL,
     Demand,
     StepResult,
+    single_value_result,
     step_result_values,
 )
 
@@ -547,4 +548,6 @@ class PowerSplit:
             soc_next=soc + batt.soc_rate_per_s * dt, kinetic_j=kinetic,
             final_drive_speed_rad_s=w_p, accessory_power_w=v.accessory_power_w,
         )  # fmt: skip
+        if not shape:
+            return single_value_result(values)
         return StepResult._make(np.asarray(val).reshape(shape) for val in values)
