@@ -343,6 +343,9 @@ def action_space(cfg: EnvConfig) -> spaces.Box:
 ENGINE_OFF_BELOW = -0.9
 
 
+_FLOAT_ACTIONS = (np.dtype(np.float32), np.dtype(np.float64))
+
+
 def check_action(action: Any, n: int, batch: int | None) -> tuple[Any, Any]:
     """Validate an action (batch) and clip it to [-1, 1].
 
@@ -355,27 +358,22 @@ def check_action(action: Any, n: int, batch: int | None) -> tuple[Any, Any]:
     ActionError
         For a wrong shape or a NaN / infinite entry (names the entry).
     """
-    if batch is None and type(action) is np.ndarray and action.shape == (n,):
-        # One env's array: the checks and clip on Python floats (a tenth of the array
-        # calls' cost on a handful of entries); anything else takes the path below.
-        values = action.tolist()
-        if n == 1:  # the power split: one number, finite (NaN fails both comparisons)
-            x = values[0]
-            if type(x) is float and -math.inf < x < math.inf:
-                c = min(max(x, -1.0), 1.0)
-                return [c], c != x
-        elif all(type(x) is float and math.isfinite(x) for x in values):
-            clipped = [min(max(x, -1.0), 1.0) for x in values]
-            return clipped, clipped != values
-    try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise ActionError(f"action {action!r} is not numeric") from None
+    a = action
+    # One env's float32/float64 array is read as it is (its tolist() gives the float64
+    # values); anything else is converted first.
+    if not (batch is None and type(a) is np.ndarray and a.dtype in _FLOAT_ACTIONS):
+        try:
+            a = np.asarray(action, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ActionError(f"action {action!r} is not numeric") from None
     if batch is None and a.shape == (n,):
+        # One env: the checks and clip on Python floats (a tenth of the array calls' cost
+        # on a handful of entries); anything not finite takes the path below.
         values = a.tolist()
         if all(map(math.isfinite, values)):
             clipped = [min(max(x, -1.0), 1.0) for x in values]
             return clipped, clipped != values
+    a = np.asarray(a, dtype=np.float64)
     shape = (n,) if batch is None else (batch, n)
     if a.shape != shape:
         if a.size == int(np.prod(shape)):
