@@ -574,14 +574,16 @@ def _distinct_commands(on: np.ndarray, w: np.ndarray, t: np.ndarray):
     elementwise, so equal commands give equal steps: ECMS's least-cost choice (the lowest
     index among equal costs) is then always a ``distinct`` candidate.
     """
-    canon = np.arange(on.size)
-    seen: dict[tuple, int] = {}
-    bits = (np.asarray(x, dtype=float).view(np.int64).tolist() for x in (w, t))
-    for j, key in enumerate(zip(np.asarray(on).tolist(), *bits, strict=True)):
-        canon[j] = seen.setdefault(key, j)  # bit patterns: 0.0 and -0.0 stay apart
-    distinct = np.flatnonzero(canon == np.arange(on.size))
-    inverse = np.searchsorted(distinct, canon)
-    return canon, distinct, inverse
+    # Bit patterns of the three values, so that 0.0 and -0.0 stay apart.
+    keys = np.stack(
+        [np.asarray(on, dtype=np.int64)]
+        + [np.ascontiguousarray(x, dtype=float).view(np.int64) for x in (w, t)],
+        axis=1,
+    )
+    _, first, which = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    canon = first[which.reshape(-1)]  # first occurrence of each candidate's command
+    distinct = np.sort(first)
+    return canon, distinct, np.searchsorted(distinct, canon)
 
 
 def _relaxation(pt, tr: _Trace, s, penalty, acts, soc0, guess, vguess, max_sweeps, cands=None):
