@@ -17,7 +17,7 @@ $(BIN)/python:
 $(VENV)/.installed: pyproject.toml | $(BIN)/python
 	$(PIP) install --upgrade pip
 	$(PIP) install "$(TORCH)"
-	$(PIP) install -e ".[dev,rl,fea,ray]"
+	$(PIP) install -e ".[dev,rl,fea,ray,parquet]"
 	touch $@
 
 install: $(VENV)/.installed

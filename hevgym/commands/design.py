@@ -49,7 +49,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from hevgym.design.evaluator import evaluate_design, evaluate_static
-    from hevgym.design.sweep import export_csv, run_sweep
+    from hevgym.design.sweep import export_csv, export_parquet, run_sweep
 
     evaluate = (
         evaluate_static
@@ -67,6 +67,8 @@ def _sweep(args: argparse.Namespace) -> int:
     )
     if args.csv:
         export_csv(args.db, args.csv)
+    if args.parquet:
+        export_parquet(args.db, args.parquet)
     print(
         f"designs stored: {summary['n_done']} (new {summary['n_new']}), "
         f"{summary['designs_per_s']:.2f} designs/s, {summary['wall_s']:.1f} s"
@@ -311,6 +313,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--db", required=True)
     p.add_argument("--csv", default=None, help="also export the table as CSV")
+    p.add_argument(
+        "--parquet", default=None, help="also export the table as Parquet (needs pyarrow)"
+    )
     p.add_argument("--static", action="store_true", help="constraints and J_c only (no ECMS)")
     _architecture_argument(p)
     add_json_argument(p)

@@ -7,8 +7,9 @@ its result arrives. Killing and restarting completes the rest without duplicates
 
 Work runs on a local process pool by default, or on a Ray cluster (``backend="ray"``,
 a local one unless an address is given); both call the same evaluator, so they give the same
-numbers. Results export to CSV (gzip-compressed when the name ends in ``.gz``); a CSV, an
-SQLite store or several of either read back as one table (:func:`load_table`).
+numbers. Results export to CSV (gzip-compressed when the name ends in ``.gz``) and to
+Parquet (the ``parquet`` extra, pyarrow); a CSV, a Parquet file, an SQLite store or several
+of them read back as one table (:func:`load_table`).
 """
 
 from __future__ import annotations
@@ -254,8 +255,75 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     return _table(columns)
 
 
+def _parquet():
+    """pyarrow and its Parquet module (the ``parquet`` extra)."""
+    return require("pyarrow", "parquet"), require("pyarrow.parquet", "parquet")
+
+
+def _parquet_schema():
+    """The columns of the ``designs`` table with their SQLite types as Arrow types."""
+    pa, _ = _parquet()
+    return pa.schema(
+        [("idx", pa.int64()), *((name, pa.float64()) for name in NAMES),
+         ("feasible", pa.int64()), ("violations", pa.string()),
+         *((name, pa.float64()) for name in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c",
+                                              "wall_s")),
+         ("error", pa.string())]
+    )  # fmt: skip
+
+
+def export_parquet(db: str | Path, path: str | Path) -> Path:
+    """Write the stored rows as Parquet: the columns and values of :func:`export_csv`,
+    typed (``idx`` and ``feasible`` integers, a design that ECMS could not balance a null
+    MPG, ``violations`` the JSON list).
+
+    Raises
+    ------
+    OptionalDependencyError
+        Without pyarrow (``pip install 'hevgym[parquet]'``).
+    """
+    pa, pq = _parquet()
+    schema = _parquet_schema()
+    con = _connect(db)
+    try:
+        rows = con.execute(f"SELECT {', '.join(schema.names)} FROM designs ORDER BY idx").fetchall()
+    finally:
+        con.close()
+    columns = {name: [r[k] for r in rows] for k, name in enumerate(schema.names)}
+    path = Path(path)
+    pq.write_table(pa.table(columns, schema=schema), path)
+    return path
+
+
+def read_parquet(path: str | Path) -> dict[str, np.ndarray]:
+    """A table written by :func:`export_parquet`, as :func:`load_results` gives.
+
+    Raises
+    ------
+    ConfigError
+        If the file lacks a column the table needs.
+    """
+    _, pq = _parquet()
+    path = Path(path)
+    columns = pq.read_table(path).to_pydict()
+    missing = [k for k in _parquet_schema().names if k not in columns]
+    if missing:
+        raise ConfigError(f"{path}: missing column(s) {', '.join(missing)}")
+    return _table(columns)
+
+
+def _read_any(path: Path) -> dict[str, np.ndarray]:
+    """One sweep table from a CSV, a Parquet file or an SQLite store (by its name)."""
+    if path.name.endswith((".csv", ".csv.gz")):
+        return read_csv(path)
+    if path.name.endswith(".parquet"):
+        return read_parquet(path)
+    return load_results(path)
+
+
 def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
-    """Rows of one or more sweeps, from SQLite stores or CSVs (``.csv``, ``.csv.gz``).
+    """Rows of one or more sweeps, from SQLite stores, CSVs (``.csv``, ``.csv.gz``) or
+    Parquet files (``.parquet``).
 
     Rows are concatenated in the order given, each source's rows by index; ``source`` holds
     the position of the row's source in ``sources``. A design that appears in more than one
@@ -274,8 +342,7 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
         path = Path(src)
         if not path.is_file():
             raise ConfigError(f"sweep table {str(path)!r} does not exist")
-        csv_name = path.name.endswith((".csv", ".csv.gz"))
-        part = read_csv(path) if csv_name else load_results(path)
+        part = _read_any(path)
         part["source"] = np.full(len(part["idx"]), k, dtype=int)
         parts.append(part)
     table = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
