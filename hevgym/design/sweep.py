@@ -265,7 +265,8 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
     Raises
     ------
     ConfigError
-        If no source is given or a source does not exist.
+        If no source is given, or a source does not exist, is not a sweep database or
+        table, or holds no designs.
     """
     if not sources:
         raise ConfigError("load_table needs at least one sweep database or CSV")
@@ -275,7 +276,14 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
         if not path.is_file():
             raise ConfigError(f"sweep table {str(path)!r} does not exist")
         csv_name = path.name.endswith((".csv", ".csv.gz"))
-        part = read_csv(path) if csv_name else load_results(path)
+        try:
+            part = read_csv(path) if csv_name else load_results(path)
+        except (sqlite3.DatabaseError, OSError, UnicodeDecodeError, csv.Error) as exc:
+            kind = "a sweep table (.csv, .csv.gz)" if csv_name else "an SQLite sweep database"
+            raise ConfigError(f"sweep table {str(path)!r} is not {kind}: {exc}") from None
+        if len(part["idx"]) == 0:
+            # An empty store (a sweep not yet run) is a mistake, not a source that adds nothing.
+            raise ConfigError(f"sweep table {str(path)!r} holds no designs")
         part["source"] = np.full(len(part["idx"]), k, dtype=int)
         parts.append(part)
     table = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
