@@ -75,32 +75,32 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
-def _load_ok(db):
-    from hevgym.design.sweep import load_results
-
-    rows = load_results(db)
-    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
-    if ok.sum() < 10:
-        raise ConfigError(f"{db}: only {int(ok.sum())} evaluated designs; sweep more first")
-    return rows, ok
-
-
-def _fit_sources(args: argparse.Namespace) -> list[str]:
+def _sources(args: argparse.Namespace, command: str) -> list[str]:
+    """The sweep stores (``--db``) and tables (``--csv``) a command pools, stores first."""
     sources = [*(args.db or []), *(args.csv or [])]
     if not sources:
-        raise ConfigError("design fit needs at least one --db or --csv")
+        raise ConfigError(f"design {command} needs at least one --db or --csv")
     return sources
+
+
+def _load_pooled(sources: list[str]) -> tuple[dict[str, np.ndarray], np.ndarray]:
+    """One table of every source's designs (each design once) and its balanced rows."""
+    from hevgym.design.sweep import load_table
+
+    rows = load_table(*sources)
+    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
+    if ok.sum() < 10:
+        raise ConfigError(
+            f"{', '.join(sources)}: only {int(ok.sum())} evaluated designs; sweep more first"
+        )
+    return rows, ok
 
 
 def _fit(args: argparse.Namespace) -> int:
     from hevgym.design import surrogate as sg
-    from hevgym.design.sweep import load_table
 
-    sources = _fit_sources(args)
-    rows = load_table(*sources)
-    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
-    if ok.sum() < 10:
-        raise ConfigError(f"{', '.join(sources)}: only {int(ok.sum())} evaluated designs")
+    sources = _sources(args, "fit")
+    rows, ok = _load_pooled(sources)
     x = rows["x"][ok]
     fixed = tuple(int(v) for v in _floats(args.orders, 7, "orders")) if args.orders else None
     sizes = (
@@ -168,29 +168,27 @@ def _fit(args: argparse.Namespace) -> int:
 
 
 def _pareto(args: argparse.Namespace) -> int:
-    from hevgym.design.pareto import pareto_mask, weighted_choice
+    from hevgym.design.pareto import objectives, pareto_mask, pareto_study
 
-    rows, ok = _load_ok(args.db)
-    ok &= rows["feasible"]
-    j_f = -rows["mpg_combined"][ok]
-    j_c = rows["j_c"][ok]
-    mask = pareto_mask(np.column_stack([j_f, j_c]))
-    x = rows["x"][ok]
-    front = [
-        {"x": x[i].tolist(), "j_f": float(j_f[i]), "j_c": float(j_c[i])}
-        for i in np.flatnonzero(mask)
-    ]
-    front.sort(key=lambda r: r["j_c"])
-    choices = {}
-    for alpha in _floats(args.alpha, name="alpha"):
-        i = weighted_choice(j_f, j_c, alpha)
-        choices[f"alpha={alpha:g}"] = {"x": x[i].tolist(), "j_f": j_f[i], "j_c": j_c[i]}
-    print(f"{len(front)} Pareto-efficient designs of {int(ok.sum())} feasible")
+    sources = _sources(args, "pareto")
+    rows, _ = _load_pooled(sources)
+    out = pareto_study(rows, _floats(args.alpha, name="alpha"), sources)
+    print(
+        f"{len(out['front'])} Pareto-efficient designs of {out['n_feasible']} feasible "
+        f"({out['n_balanced']} balanced, {out['n_designs']} designs from {len(sources)} "
+        f"source{'s' if len(sources) > 1 else ''})"
+    )
+    for key, c in out["choices"].items():
+        print(f"{key}: x={np.round(c['x'], 3).tolist()} mpg {-c['j_f']:.2f} J_c {c['j_c']:.2f}")
     if args.plots:
         from hevgym.design.plots import pareto_figure
 
-        pareto_figure(j_f, j_c, mask, Path(args.plots) / "pareto.png")
-    write_json(args.json, {"front": front, "choices": choices, "n_feasible": int(ok.sum())})
+        plot = Path(args.plots)
+        plot = plot if plot.suffix == ".png" else plot / "pareto.png"
+        _, j_f, j_c = objectives(rows)
+        pareto_figure(j_f, j_c, pareto_mask(np.column_stack([j_f, j_c])), plot)
+        out["plot"] = str(plot)
+    write_json(args.json, out)
     return 0
 
 
@@ -335,9 +333,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_fit)
 
     p = dsub.add_parser("pareto", help="non-dominated designs in (J_f, J_c) (Fig. 4.3)")
-    p.add_argument("--db", required=True)
+    p.add_argument("--db", action="append", help="sweep database (repeat to pool several sweeps)")
+    p.add_argument(
+        "--csv", action="append", help="exported sweep table, .csv or .csv.gz (repeatable)"
+    )
     p.add_argument("--alpha", default="1,2")
-    p.add_argument("--plots", default=None)
+    p.add_argument(
+        "--plots", default=None, help="directory for pareto.png, or the figure's .png path"
+    )
     add_json_argument(p)
     p.set_defaults(func=_pareto)
 
