@@ -256,7 +256,9 @@ def _infill(args: argparse.Namespace) -> int:
             max_iter=args.max_iter, seed=args.seed,
         )  # fmt: skip
         start = time.perf_counter()
-        res = run_infill(args.db, evaluate, settings, map_fn=pool_map(args.workers))
+        res = run_infill(
+            args.db, evaluate, settings, map_fn=pool_map(args.workers), sources=args.csv or ()
+        )
         for row in res["history"]:
             true = "-" if row["mpg_true"] is None else f"{row['mpg_true']:.2f}"
             print(
@@ -357,7 +359,18 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = dsub.add_parser(
         "infill", help="trust-region infill until true ECMS confirms the surrogate's optimum"
     )
-    p.add_argument("--db", required=True, help="a sweep's database (infill rows go there too)")
+    p.add_argument(
+        "--db",
+        required=True,
+        help="a sweep's database: its designs are samples, the infill's plans and results "
+        "are written there",
+    )
+    p.add_argument(
+        "--csv",
+        action="append",
+        help="exported sweep table (.csv, .csv.gz) pooled with --db's designs, read only "
+        "(repeatable)",
+    )
     p.add_argument("--alpha", default="1,2")
     p.add_argument("--tol", type=float, default=0.03, help="accepted relative MPG error")
     p.add_argument("--radius", type=float, default=0.25, help="initial trust-region half-width")

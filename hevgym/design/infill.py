@@ -30,13 +30,20 @@ Every planned and evaluated design is written to the sweep's SQLite database as 
 completes (tables ``infill_plan`` and ``infill_designs``), so a killed loop restarts where
 it stopped and repeats no evaluation: the plan of an iteration is stored before any of its
 designs is evaluated, and a restart finishes the stored plan.
+
+The samples are the database's designs pooled with any further sweeps given as
+``sources`` (read only, :func:`hevgym.design.sweep.load_table`: each design once). The
+database records, per alpha, a digest of the samples the loop started from (table
+``infill_samples``), and a restart from other samples is refused: the stored plans were
+made by surrogates fitted on the first ones.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sqlite3
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -92,16 +99,50 @@ def _connect(db: str | Path) -> sqlite3.Connection:
         "CREATE TABLE IF NOT EXISTS infill_designs (alpha REAL, iteration INTEGER, "
         "k INTEGER, x TEXT, result TEXT, PRIMARY KEY (alpha, iteration, k))"
     )
+    con.execute(
+        "CREATE TABLE IF NOT EXISTS infill_samples (alpha REAL PRIMARY KEY, "
+        "n INTEGER, digest TEXT, sources TEXT)"
+    )
     con.commit()
     return con
 
 
-def _sweep_samples(db: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    from hevgym.design.sweep import load_results
+def _samples(db: str | Path, sources: Sequence[str | Path]) -> dict[str, np.ndarray]:
+    """The designs of ``db`` and ``sources``, each once (``sweep.load_table``)."""
+    from hevgym.design.sweep import load_table
 
-    rows = load_results(db)
-    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
-    return rows["x"][ok], rows["mpg_udds"][ok], rows["mpg_hwfet"][ok]
+    if Path(db).name.endswith((".csv", ".csv.gz")):
+        raise ConfigError(
+            f"db={str(db)!r}: the infill writes its plans to an SQLite database; "
+            "give tables with sources (--csv)"
+        )
+    return load_table(db, *sources)
+
+
+def _digest(x: np.ndarray, yu: np.ndarray, yh: np.ndarray) -> str:
+    h = hashlib.sha256()
+    for a in (x, yu, yh):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def _check_samples(con: sqlite3.Connection, alpha: float, x, yu, yh, names: list[str]) -> None:
+    """Record the samples a loop starts from; refuse to resume it from other samples."""
+    digest = _digest(x, yu, yh)
+    row = con.execute("SELECT n, digest, sources FROM infill_samples WHERE alpha=?", (alpha,))
+    row = row.fetchone()
+    if row is None:
+        con.execute(
+            "INSERT INTO infill_samples VALUES (?, ?, ?, ?)",
+            (alpha, len(yu), digest, json.dumps(names)),
+        )
+        con.commit()
+    elif row[1] != digest:
+        raise ConfigError(
+            f"{names[0]}: its alpha={alpha:g} infill started from {row[0]} samples of "
+            f"{', '.join(json.loads(row[2]))}; these sources ({', '.join(names)}) give "
+            f"{len(yu)} other samples: resume with the same sources, or use another database"
+        )
 
 
 def _true_j(result: dict[str, Any], alpha: float) -> float:
@@ -137,6 +178,7 @@ def run_infill(
     settings: InfillSettings = InfillSettings(),
     map_fn: Callable | None = None,
     on_design: Callable[[int, int], None] | None = None,
+    sources: Sequence[str | Path] = (),
 ) -> dict[str, Any]:
     """Run (or resume) the trust-region infill loop on the designs of sweep ``db``.
 
@@ -152,28 +194,41 @@ def run_infill(
         process pool); default one after another.
     on_design
         Called with ``(iteration, k)`` after each design is stored (to test interruption).
+    sources
+        Further sweeps (SQLite stores or ``.csv``/``.csv.gz`` tables), read only: their
+        designs are pooled with ``db``'s as the samples and the sweep's designs the centre
+        starts from; a design given twice counts once.
 
     Returns
     -------
     dict
         ``converged``, the final ``x``, its ``mpg_true`` and ``mpg_predicted`` (combined),
         ``rel_error``, and ``history``: one row per iteration (centre, radius, optimum,
-        predicted and true combined MPG and J, rho, the surrogate's validation residuals).
+        predicted and true combined MPG and J, rho, the surrogate's validation residuals),
+        and ``samples``: the sources and the number of sweep designs and balanced samples.
+
+    Raises
+    ------
+    ConfigError
+        If a setting is out of range, a source is missing, empty or unreadable, the pool
+        holds fewer than 10 balanced designs, or ``db`` holds this alpha's loop started
+        from other samples.
     """
     settings.check()
     alpha = float(settings.alpha)
-    x0, yu0, yh0 = _sweep_samples(db)
+    names = [str(src) for src in (db, *sources)]
+    rows = _samples(db, sources)
+    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
+    x0, yu0, yh0 = rows["x"][ok], rows["mpg_udds"][ok], rows["mpg_hwfet"][ok]
     if len(x0) < 10:
-        raise ConfigError(f"{db}: only {len(x0)} evaluated designs; sweep more first")
+        raise ConfigError(f"{', '.join(names)}: only {len(x0)} evaluated designs; sweep more first")
     con = _connect(db)
     history: list[dict[str, Any]] = []
     try:
+        _check_samples(con, alpha, x0, yu0, yh0, names)
         done = _stored(con, alpha)
         x_s, yu_s, yh_s = [x0], [yu0], [yh0]
-        # The centre starts at the best feasible design of the sweep (by the true J).
-        from hevgym.design.sweep import load_results
-
-        rows = load_results(db)
+        # The centre starts at the best feasible design of the sweeps (by the true J).
         j_sweep = [
             _true_j({k: rows[k][i] for k in ("feasible", "mpg_udds", "mpg_hwfet", "j_c")}
                     | {"mpg_combined": rows["mpg_combined"][i]}, alpha)
@@ -273,6 +328,11 @@ def run_infill(
         "history": history,
         # The best design true ECMS has confirmed (the trust region's last centre).
         "best_confirmed": {"x": from_unit(centre).tolist(), "j_true": j_centre},
+        "samples": {
+            "sources": names,
+            "n_designs": len(rows["idx"]),
+            "n_balanced": len(x0),
+        },
     }
 
 

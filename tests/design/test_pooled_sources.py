@@ -1,4 +1,4 @@
-"""The Pareto front and the weighted-sum choices on several pooled sweeps."""
+"""The Pareto front, the weighted-sum choices and the infill on several pooled sweeps."""
 
 from __future__ import annotations
 
@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from hevgym.cli import main
-from hevgym.design.costs import combined_mpg
+from hevgym.design.costs import combined_mpg, component_cost, deviation_penalty
 from hevgym.design.evaluator import evaluate_static
+from hevgym.design.infill import InfillSettings, run_infill
 from hevgym.design.space import to_unit
 from hevgym.design.sweep import done_indices, export_csv, load_results, run_sweep
+from hevgym.errors import ConfigError
 
 
 def fake_ecms(x: np.ndarray) -> dict:
@@ -115,3 +117,89 @@ def _header(csv_gz) -> str:
 
     with gzip.open(csv_gz, "rt") as fh:
         return fh.readline()
+
+
+def _infill_fake(x: np.ndarray) -> dict:
+    """Every design feasible and balanced, so the infill's J is defined everywhere."""
+    out = fake_ecms(np.asarray(x, dtype=float))
+    if out["mpg_udds"] is None:
+        u = to_unit(np.atleast_2d(x))[0]
+        udds, hwfet = 54.0 + u[4], 47.0 + u[4]
+        out.update(mpg_udds=udds, mpg_hwfet=hwfet, mpg_combined=float(combined_mpg(udds, hwfet)))
+    out.update(feasible=True, violations=[], error=None)
+    out["j_c"] = float(component_cost(np.asarray(x, dtype=float))[0])
+    return out
+
+
+def test_infill_pools_read_only_tables_with_its_database(sweeps, tmp_path):
+    a, b, csv_b = sweeps
+    csv_a = export_csv(a, tmp_path / "a.csv")
+    settings = InfillSettings(alpha=1.0, max_iter=1, n_nearby=2)
+    res = run_infill(a, _infill_fake, settings, sources=[csv_b, csv_a])
+    union = _union(a, b)
+    balanced = np.isfinite(union["mpg_udds"])
+    assert res["samples"] == {
+        "sources": [str(a), str(csv_b), str(csv_a)],
+        "n_designs": 100,
+        "n_balanced": int(balanced.sum()),
+    }
+    assert res["history"][0]["n_samples"] == int(balanced.sum())
+    # The centre starts at the pool's best feasible design by true J (Eq. 4.35).
+    ok = balanced & union["feasible"]
+    j = -union["mpg_combined"][ok] + union["j_c"][ok]
+    j += deviation_penalty(union["mpg_udds"][ok], union["mpg_hwfet"][ok])
+    assert res["history"][0]["centre"] == pytest.approx(union["x"][ok][np.argmin(j)].tolist())
+    # The tables were only read; the plans and results went to the database.
+    assert len(load_results(a)["idx"]) == 60
+    assert len(json.loads(_rows(a, "infill_plan")[0][0])) == 3
+
+
+def _rows(db, table: str) -> list[tuple]:
+    import sqlite3
+
+    con = sqlite3.connect(str(db))
+    try:
+        return con.execute(f"SELECT plan FROM {table}").fetchall()
+    finally:
+        con.close()
+
+
+def test_infill_refuses_to_resume_from_other_samples(sweeps):
+    a, _, csv_b = sweeps
+    settings = InfillSettings(alpha=2.0, max_iter=1, n_nearby=1)
+    first = run_infill(a, _infill_fake, settings)
+    with pytest.raises(ConfigError, match=r"alpha=2 infill started from \d+ samples of .*a\.db"):
+        run_infill(a, _infill_fake, settings, sources=[csv_b])
+    # The same samples resume the stored loop; another alpha is a loop of its own.
+    assert run_infill(a, _infill_fake, settings)["history"] == first["history"]
+    other = run_infill(a, _infill_fake, InfillSettings(alpha=1.0, max_iter=1), sources=[csv_b])
+    assert other["samples"]["n_designs"] == 100
+
+
+def test_infill_names_bad_sources(sweeps, tmp_path):
+    a, _, csv_b = sweeps
+    settings = InfillSettings(max_iter=1)
+    with pytest.raises(ConfigError, match=r"nowhere\.csv\.gz' does not exist"):
+        run_infill(a, _infill_fake, settings, sources=[tmp_path / "nowhere.csv.gz"])
+    with pytest.raises(ConfigError, match="writes its plans to an SQLite database"):
+        run_infill(csv_b, _infill_fake, settings)
+    empty = tmp_path / "empty.db"
+    done_indices(empty)
+    with pytest.raises(ConfigError, match=r"empty\.db' holds no designs"):
+        run_infill(empty, _infill_fake, settings, sources=[csv_b])
+
+
+def test_design_infill_command_takes_tables(sweeps, tmp_path, monkeypatch):
+    import hevgym.design.evaluator as ev
+
+    a, _, csv_b = sweeps
+    monkeypatch.setattr(ev, "evaluate_design", lambda x, architecture="eecvt": _infill_fake(x))
+    out = tmp_path / "infill.json"
+    rc = main(
+        ["design", "infill", "--db", str(a), "--csv", str(csv_b), "--alpha", "1",
+         "--max-iter", "1", "--nearby", "1", "--workers", "1", "--json", str(out)]
+    )  # fmt: skip
+    assert rc == 0
+    res = json.loads(out.read_text())["results"][0]
+    assert res["samples"]["sources"] == [str(a), str(csv_b)]
+    assert res["samples"]["n_designs"] == 100
