@@ -205,7 +205,11 @@ def run_infill(
         ``converged``, the final ``x``, its ``mpg_true`` and ``mpg_predicted`` (combined),
         ``rel_error``, and ``history``: one row per iteration (centre, radius, optimum,
         predicted and true combined MPG and J, rho, the surrogate's validation residuals),
-        and ``samples``: the sources and the number of sweep designs and balanced samples.
+        ``best_confirmed`` (the trust region's last centre and its true J),
+        ``best_evaluated`` (the design of least true J among the sweeps' best and every design
+        evaluated here, with its ``iteration`` and position ``k`` in that iteration's plan,
+        0 the optimum) and ``samples``: the sources and the number of sweep designs and
+        balanced samples.
 
     Raises
     ------
@@ -239,6 +243,8 @@ def run_infill(
         centre, j_centre = to_unit(rows["x"][best]), float(j_sweep[best])
         mpg_centre = float(rows["mpg_combined"][best])
         radius = settings.radius
+        # The best true J of every design evaluated, optimum or not (iteration -1: a sweep's).
+        best_seen = {"x": rows["x"][best].tolist(), "j_true": j_centre, "iteration": -1, "k": 0}
         converged = False
         stop_reason = "max_iter"
         final = None
@@ -249,7 +255,10 @@ def run_infill(
             plan = _plan(con, alpha, it, models, centre, radius, settings)
             results = _evaluate_plan(con, alpha, it, plan, done, evaluate, map_fn, on_design)
             x_opt = plan[0]
-            for x, r in zip(plan, results, strict=True):
+            for k, (x, r) in enumerate(zip(plan, results, strict=True)):
+                j_k = _true_j(r, alpha)
+                if j_k < best_seen["j_true"]:
+                    best_seen = {"x": x.tolist(), "j_true": j_k, "iteration": it, "k": k}
                 if r.get("mpg_udds") is not None and r.get("mpg_hwfet") is not None:
                     x_s.append(x[None])
                     yu_s.append(np.array([r["mpg_udds"]]))
@@ -287,6 +296,7 @@ def run_infill(
             row["j_centre"] = None if not np.isfinite(j_centre) else j_centre
             if rel is not None and rel <= settings.tol and j_true <= j_centre:
                 converged, stop_reason = True, "optimum_confirmed"
+                centre, j_centre, mpg_centre = to_unit(x_opt), j_true, float(true)
                 break
             # Trust-region update: move to a better confirmed design, resize by rho.
             if j_true < j_centre:
@@ -328,6 +338,9 @@ def run_infill(
         "history": history,
         # The best design true ECMS has confirmed (the trust region's last centre).
         "best_confirmed": {"x": from_unit(centre).tolist(), "j_true": j_centre},
+        # The best of every design true ECMS evaluated here (the designs around the optima
+        # too), which the trust region's centre, moved only to optima, may not be.
+        "best_evaluated": best_seen,
         "samples": {
             "sources": names,
             "n_designs": len(rows["idx"]),

@@ -203,3 +203,21 @@ def test_design_infill_command_takes_tables(sweeps, tmp_path, monkeypatch):
     res = json.loads(out.read_text())["results"][0]
     assert res["samples"]["sources"] == [str(a), str(csv_b)]
     assert res["samples"]["n_designs"] == 100
+
+
+def test_infill_reports_its_best_designs(sweeps):
+    a, _, _ = sweeps
+    res = run_infill(a, _infill_fake, InfillSettings(alpha=1.0, max_iter=4, n_nearby=3))
+    assert res["stop_reason"] == "optimum_confirmed"
+    # A confirmed optimum becomes the last centre, as every improving step does.
+    assert res["best_confirmed"]["x"] == res["x"]
+    assert res["best_confirmed"]["j_true"] == res["history"][-1]["j_true"]
+    best = res["best_evaluated"]
+    assert best["j_true"] <= min(row["j_true"] for row in res["history"])
+    assert best["j_true"] <= res["history"][0]["j_centre"]
+    # Here a design beside an optimum beats every optimum and the sweeps' best.
+    assert best["iteration"] >= 0 and best["k"] > 0
+    assert best["j_true"] < min(row["j_true"] for row in res["history"])
+    r = _infill_fake(np.array(best["x"]))
+    j = -r["mpg_combined"] + r["j_c"] + float(deviation_penalty(r["mpg_udds"], r["mpg_hwfet"]))
+    assert best["j_true"] == pytest.approx(j)
