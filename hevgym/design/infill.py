@@ -393,7 +393,7 @@ def _plan(con, alpha, it, models, centre, radius, settings: InfillSettings) -> l
     )
     try:
         opt = optimise(predict, alpha, starts, bounds_unit=(lo, hi))
-        x_opt = opt.x
+        x_opt = _within_constraints(opt.x, from_unit(centre))
     except ConfigError:  # no feasible start in the box: probe the centre's neighbourhood
         x_opt = from_unit(centre)
     plan = [x_opt]
@@ -411,6 +411,30 @@ def _plan(con, alpha, it, models, centre, radius, settings: InfillSettings) -> l
     )
     con.commit()
     return plan
+
+
+def _within_constraints(x: np.ndarray, anchor: np.ndarray, steps: int = 60) -> np.ndarray:
+    """``x`` moved toward ``anchor`` by the least fraction that meets Table 4.7 as the
+    evaluator tests it.
+
+    SLSQP accepts a constraint to its tolerance (1e-6 of each scaled g_k), the evaluator
+    only to 1e-9 (``constraints.violations``): an optimum on an active constraint, such as
+    B's voltage limit, can be reported infeasible by a few nV. Where ``x`` breaks a
+    constraint and the (confirmed, feasible) ``anchor`` does not, bisection on the segment
+    between them finds the point nearest ``x`` that passes; otherwise ``x`` is returned.
+    """
+    from hevgym.design.evaluator import evaluate_static
+
+    def ok(z: np.ndarray) -> bool:
+        return bool(evaluate_static(z)["feasible"])
+
+    if ok(x) or not ok(anchor):
+        return x
+    lo, hi = 0.0, 1.0  # fraction of the way to the anchor: lo fails, hi passes
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if ok(x + mid * (anchor - x)) else (mid, hi)
+    return x + hi * (anchor - x)
 
 
 def _evaluate_plan(con, alpha, it, plan, done, evaluate, map_fn, on_design) -> list[dict]:

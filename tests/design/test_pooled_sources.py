@@ -221,3 +221,21 @@ def test_infill_reports_its_best_designs(sweeps):
     r = _infill_fake(np.array(best["x"]))
     j = -r["mpg_combined"] + r["j_c"] + float(deviation_penalty(r["mpg_udds"], r["mpg_hwfet"]))
     assert best["j_true"] == pytest.approx(j)
+
+
+def test_an_optimum_on_an_active_constraint_is_moved_just_inside_it():
+    from hevgym.design.infill import _within_constraints
+
+    anchor = np.array([30.0, 200.0, 40.0, 300.0, 2.5, 200.0, 8.0])
+    # B's voltage limit (c_1: 0.45 T_Br <= V_b) broken by 10 nV, as SLSQP may leave it.
+    x = np.array([25.0, 180.0, 30.0, 380.0, 2.2, 0.45 * 380.0 - 1e-8, 6.0])
+    assert evaluate_static(x)["violations"] == ["b_voltage"]
+    moved = _within_constraints(x, anchor)
+    assert evaluate_static(moved)["feasible"]
+    np.testing.assert_allclose(moved, x, rtol=1e-9)
+    # A feasible design stays; with an infeasible anchor there is nothing to move toward.
+    assert _within_constraints(anchor, x) is anchor
+    short = x.copy()
+    short[5] = 100.0  # V_b far below 0.45 T_Br
+    assert not evaluate_static(short)["feasible"]
+    assert _within_constraints(x, short) is x
