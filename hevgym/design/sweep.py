@@ -312,6 +312,15 @@ def read_parquet(path: str | Path) -> dict[str, np.ndarray]:
     return _table(columns)
 
 
+def _kind(path: Path) -> str:
+    """What :func:`_read_any` takes ``path`` to be, for an error message."""
+    if path.name.endswith((".csv", ".csv.gz")):
+        return "a sweep table (.csv, .csv.gz)"
+    if path.name.endswith(".parquet"):
+        return "a Parquet sweep table"
+    return "an SQLite sweep database"
+
+
 def _read_any(path: Path) -> dict[str, np.ndarray]:
     """One sweep table from a CSV, a Parquet file or an SQLite store (by its name)."""
     if path.name.endswith((".csv", ".csv.gz")):
@@ -333,7 +342,8 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
     Raises
     ------
     ConfigError
-        If no source is given or a source does not exist.
+        If no source is given, or a source does not exist, is not a sweep database or
+        table, or holds no designs.
     """
     if not sources:
         raise ConfigError("load_table needs at least one sweep database or CSV")
@@ -342,7 +352,14 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
         path = Path(src)
         if not path.is_file():
             raise ConfigError(f"sweep table {str(path)!r} does not exist")
-        part = _read_any(path)
+        try:
+            part = _read_any(path)
+        except (sqlite3.DatabaseError, OSError, UnicodeDecodeError, csv.Error, ValueError) as exc:
+            # (pyarrow's ArrowInvalid, for a file that is not Parquet, is a ValueError.)
+            raise ConfigError(f"sweep table {str(path)!r} is not {_kind(path)}: {exc}") from None
+        if len(part["idx"]) == 0:
+            # An empty store (a sweep not yet run) is a mistake, not a source that adds nothing.
+            raise ConfigError(f"sweep table {str(path)!r} holds no designs")
         part["source"] = np.full(len(part["idx"]), k, dtype=int)
         parts.append(part)
     table = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
