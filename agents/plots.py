@@ -6,6 +6,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from agents.callbacks import read_history
+from hevgym.plotting import pyplot, save_figure
 
 
 def plot_learning_curves(
@@ -25,11 +26,7 @@ def plot_learning_curves(
         Cycle -> {policy label: SOC-corrected MPG}, drawn as horizontal lines (e.g. DP, ECMS).
     title : str
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     curves: dict[str, dict[str, tuple[list[int], list[float]]]] = {}
     for label, run in runs.items():
         for row in read_history(Path(run) / "eval_history.csv"):
@@ -52,9 +49,4 @@ def plot_learning_curves(
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
     fig.suptitle(title)
-    fig.tight_layout()
-    out = Path(out_png)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return save_figure(fig, out_png, dpi=110)

@@ -4,6 +4,10 @@ Each ``fig_*`` function takes a :class:`hevgym.sim.Trajectory` and returns a mat
 ``Figure``; :func:`save_all` writes them all as PNG. Units at the edge: km/h and rpm are
 not used; speeds are in m/s, powers in kW, as in the dissertation's figures.
 Nothing in the physics imports this module.
+
+:func:`pyplot` and :func:`save_figure` are the package's one way to get a headless pyplot
+and to write a figure; the other figure modules (Chapter 2, platoon, learning curves) use
+them too.
 """
 
 from __future__ import annotations
@@ -17,7 +21,14 @@ if TYPE_CHECKING:  # pragma: no cover
     from hevgym.sim import Trajectory
 
 
-def _plt():
+def pyplot():
+    """``matplotlib.pyplot`` on the non-interactive Agg backend (imported on first use).
+
+    Returns
+    -------
+    module
+        ``matplotlib.pyplot``.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,13 +37,39 @@ def _plt():
     return plt
 
 
+def save_figure(fig, path: str | Path, dpi: int) -> Path:
+    """Lay ``fig`` out, write it to ``path`` (creating the folder) and close it.
+
+    Parameters
+    ----------
+    fig : matplotlib.figure.Figure
+    path : str or Path
+        Output file; the format follows the suffix.
+    dpi : int
+        Resolution [dots per inch].
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def _title(traj: Trajectory, what: str) -> str:
     return f"{what} -- {traj.vehicle.name}, {traj.cycle.name} ({traj.mode})"
 
 
 def fig_cycle_following(traj: Trajectory):
     """Fig. 3.8: reference and actual speed, and the speed error."""
-    plt = _plt()
+    plt = pyplot()
     fig, (ax, ax2) = plt.subplots(2, 1, sharex=True, figsize=(9, 5), height_ratios=(3, 1))
     t = traj.time_s
     ax.plot(t, traj.speed_ref_mps, label="reference", lw=1.5)
@@ -48,7 +85,7 @@ def fig_cycle_following(traj: Trajectory):
 
 def fig_throttle_brake(traj: Trajectory):
     """Fig. 3.9: operational throttle and brake."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(2, 1, sharex=True, figsize=(9, 4))
     ax[0].plot(traj.time_s, traj.throttle, lw=0.8)
     ax[0].set_ylabel("throttle f_t [-]")
@@ -61,7 +98,7 @@ def fig_throttle_brake(traj: Trajectory):
 
 def fig_soc_state(traj: Trajectory):
     """Fig. 3.10: SOC and the controller state."""
-    plt = _plt()
+    plt = pyplot()
     c = traj.vehicle.controller
     fig, ax = plt.subplots(2, 1, sharex=True, figsize=(9, 5))
     ax[0].plot(traj.time_s, traj.soc * 100, lw=1)
@@ -78,7 +115,7 @@ def fig_soc_state(traj: Trajectory):
 
 def fig_speed_soc_engine(traj: Trajectory):
     """Fig. 3.11: speed, SOC and engine on/off (e.g. three consecutive cycles)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(3, 1, sharex=True, figsize=(9, 6))
     ax[0].plot(traj.time_s, traj.speed_mps, lw=0.8)
     ax[0].set_ylabel("speed [m/s]")
@@ -93,7 +130,7 @@ def fig_speed_soc_engine(traj: Trajectory):
 
 def fig_a_speed(traj: Trajectory):
     """Fig. 3.12: machine A's relative speed omega_A against the vehicle speed."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(traj.time_s, traj.a_speed_rad_s, lw=0.8, label="omega_A [rad/s]")
     ax2 = ax.twinx()
@@ -107,7 +144,7 @@ def fig_a_speed(traj: Trajectory):
 
 def fig_b_torque(traj: Trajectory):
     """Fig. 3.13: B torque against the output (final-drive input) torque."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(traj.time_s, traj.output_torque_nm, lw=1, label="output torque T_d")
     ax.plot(traj.time_s, traj.b_torque_nm, lw=0.8, label="B torque T_B")
@@ -124,7 +161,7 @@ def fig_b_torque_detail(traj: Trajectory, width_s: float = 5.0):
     With the quasi-static fidelity there is no ripple to cancel (the step averages it);
     the dynamic fidelity's trajectories show the cancellation.
     """
-    plt = _plt()
+    plt = pyplot()
     on = np.nonzero(traj.engine_on.astype(bool))[0]
     k = int(on[0]) if on.size else 0
     t0 = traj.time_s[k]
@@ -141,7 +178,7 @@ def fig_b_torque_detail(traj: Trajectory, width_s: float = 5.0):
 
 def fig_machine_power(traj: Trajectory):
     """Fig. 3.15: electrical power of A and B."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(9, 4))
     ax.plot(traj.time_s, traj.a_elec_power_w / 1e3, lw=0.8, label="A")
     ax.plot(traj.time_s, traj.b_elec_power_w / 1e3, lw=0.8, label="B")
@@ -154,7 +191,7 @@ def fig_machine_power(traj: Trajectory):
 
 def fig_realtime_mpg(traj: Trajectory):
     """Fig. 3.16: real-time cumulative SOC-corrected MPG and the controller state."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(2, 1, sharex=True, figsize=(9, 5))
     for method in ("eq330", "eq331"):
         try:
@@ -187,17 +224,8 @@ FIGURES = {
 
 def save_all(traj: Trajectory, directory: str | Path, dpi: int = 110) -> list[Path]:
     """Write every figure of :data:`FIGURES` as ``DIR/<name>.png``; returns the paths."""
-    plt = _plt()
     out = Path(directory)
     out.mkdir(parents=True, exist_ok=True)
-    paths = []
     if not traj.propelled or not len(traj):
-        return paths
-    for name, func in FIGURES.items():
-        fig = func(traj)
-        path = out / f"{name}.png"
-        fig.tight_layout()
-        fig.savefig(path, dpi=dpi)
-        plt.close(fig)
-        paths.append(path)
-    return paths
+        return []
+    return [save_figure(func(traj), out / f"{name}.png", dpi) for name, func in FIGURES.items()]

@@ -9,17 +9,9 @@ import numpy as np
 
 from hevgym.ems.mathieu import StabilityChart, transition_curves
 from hevgym.ems.rom import SteadyState
+from hevgym.plotting import pyplot, save_figure
 
 __all__ = ["plot_force_amplitude", "plot_stability_chart", "plot_sweeps", "save_chapter2_figures"]
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
 
 
 def _plot_state(ax, state: SteadyState, label: str, marker: str) -> None:
@@ -33,7 +25,7 @@ def _plot_state(ax, state: SteadyState, label: str, marker: str) -> None:
 
 def plot_sweeps(states: dict[str, SteadyState], path: str | Path, title: str = "") -> Path:
     """Peak-to-peak modal response vs frequency ratio for several ROMs (Figs. 2.3, 2.7-2.9)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     markers = ["+", "o", "x", "s", "^", "v"]
     for (label, st), mk in zip(states.items(), markers * 3, strict=False):
@@ -43,17 +35,12 @@ def plot_sweeps(states: dict[str, SteadyState], path: str | Path, title: str = "
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def plot_force_amplitude(states: dict[str, SteadyState], path: str | Path) -> Path:
     """Peak-to-peak modal EM force with and without coupling (Fig. 2.10)."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     first = next(iter(states.values()))
     ax.plot(first.ratio, first.force_uncoupled_peak_to_peak, "k--", label="without EMS coupling")
@@ -64,17 +51,12 @@ def plot_force_amplitude(states: dict[str, SteadyState], path: str | Path) -> Pa
     ax.set_ylabel("peak-to-peak modal EM force [m kg$^{1/2}$ s$^{-2}$]")
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def plot_stability_chart(chart: StabilityChart, path: str | Path) -> Path:
     """Floquet stability chart of Eq. (2.24) with the Eq. (2.25) transition curves."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6, 4.5))
     mu = np.log10(np.maximum(chart.max_multiplier, 1e-300))
     im = ax.pcolormesh(chart.delta, chart.eps, mu, shading="auto", cmap="RdBu_r",
@@ -86,12 +68,7 @@ def plot_stability_chart(chart: StabilityChart, path: str | Path) -> Path:
     ax.set_xlabel(r"$\delta$")
     ax.set_ylabel(r"$\epsilon$")
     ax.set_title(f"damped Mathieu, c = {chart.c:g} (black: |mu| = 1; yellow: Eq. 2.25)")
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, dpi=120)
 
 
 def save_chapter2_figures(directory: str | Path, ratios: np.ndarray | None = None) -> list[Path]:

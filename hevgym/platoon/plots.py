@@ -6,19 +6,12 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from hevgym.plotting import pyplot, save_figure
 
 
 def case_figures(row: dict, folder: str | Path) -> list[str]:
     """Schedules (Fig. 5.6/5.10) and headway errors (Fig. 5.7) of one case, initial vs optimal."""
-    plt = _plt()
+    plt = pyplot()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     # Two single-design episodes, initial then optimal (each simulated alone).
@@ -31,11 +24,7 @@ def case_figures(row: dict, folder: str | Path) -> list[str]:
     ax.set_ylabel("v_des [m/s]")
     ax.set_title(f"{row['case']}: drive schedule (Fig. 5.6 / 5.10)")
     ax.legend()
-    path = folder / f"{row['case']}_schedule.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    out.append(str(path))
+    out.append(str(save_figure(fig, folder / f"{row['case']}_schedule.png", dpi=120)))
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.5), sharey=True)
     for tr, ax, label in zip(traces, axes, ("initial", "optimal"), strict=True):
         t = tr["time_s"][0, :, 0]
@@ -46,17 +35,13 @@ def case_figures(row: dict, folder: str | Path) -> list[str]:
     axes[0].set_ylabel("headway error [m]")
     axes[0].legend()
     fig.suptitle(f"{row['case']}: headway-keeping errors (Fig. 5.7)")
-    path = folder / f"{row['case']}_headway_error.png"
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    out.append(str(path))
+    out.append(str(save_figure(fig, folder / f"{row['case']}_headway_error.png", dpi=120)))
     return out
 
 
 def savings_figure(rows: list[dict], folder: str | Path, name: str) -> str:
     """Bar chart of energy savings of the decomposition cases (Fig. 5.9 / 5.11)."""
-    plt = _plt()
+    plt = pyplot()
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     labels = [r["case"] for r in rows]
@@ -65,8 +50,4 @@ def savings_figure(rows: list[dict], folder: str | Path, name: str) -> str:
     ax.bar(np.arange(len(vals)), vals)
     ax.set_xticks(np.arange(len(vals)), labels, rotation=45, ha="right")
     ax.set_ylabel("energy saving vs case 1 [%]")
-    fig.tight_layout()
-    path = folder / f"{name}.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return str(path)
+    return str(save_figure(fig, folder / f"{name}.png", dpi=120))
