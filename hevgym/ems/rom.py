@@ -97,8 +97,32 @@ def _positive(name: str, value: float) -> float:
     return v
 
 
+class _SingleMode:
+    """The structural mode both ROMs share: ``q'' + c_rom q' + k_rom q`` with ``m_rom = 1``.
+
+    The subclasses are dataclasses with the fields ``k_rom`` [s^-2] and ``c_rom`` [s^-1].
+    """
+
+    k_rom: float
+    c_rom: float
+
+    def _check_mode(self) -> None:
+        _positive("k_rom", self.k_rom)
+        check_range("c_rom", self.c_rom, 0.0, None)
+
+    @property
+    def omega_n(self) -> float:
+        """Structural natural frequency ``sqrt(k_rom)`` [rad/s]."""
+        return math.sqrt(self.k_rom)
+
+    @property
+    def zeta(self) -> float:
+        """Damping ratio ``c_rom / (2 sqrt(k_rom))`` [-]."""
+        return self.c_rom / (2.0 * self.omega_n)
+
+
 @dataclass(frozen=True)
-class LinearROM:
+class LinearROM(_SingleMode):
     """Single-mode ROM with linearised EM force, Eq. (2.17) with (2.20)-(2.21).
 
     Attributes
@@ -121,8 +145,7 @@ class LinearROM:
     f0v: float = 0.0
 
     def __post_init__(self) -> None:
-        _positive("k_rom", self.k_rom)
-        check_range("c_rom", self.c_rom, 0.0, None)
+        self._check_mode()
         for name in ("k0", "k1", "f0s", "f0v"):
             if not math.isfinite(float(getattr(self, name))):
                 raise ConfigError(f"{name}={getattr(self, name)!r} is not finite")
@@ -161,16 +184,6 @@ class LinearROM:
         return cls.from_zeta(k_rom, zeta, k0=k, k1=k, f0s=a_f * half, f0v=a_f * half)
 
     @property
-    def omega_n(self) -> float:
-        """Structural natural frequency ``sqrt(k_rom)`` [rad/s]."""
-        return math.sqrt(self.k_rom)
-
-    @property
-    def zeta(self) -> float:
-        """Damping ratio ``c_rom / (2 sqrt(k_rom))`` [-]."""
-        return self.c_rom / (2.0 * self.omega_n)
-
-    @property
     def transition_stiffness(self) -> float:
         """Eq. (2.26), ``4 zeta k_rom`` [s^-2]."""
         return float(transition_stiffness(self.zeta, self.k_rom))
@@ -195,7 +208,7 @@ def alpha_gamma_from_linear(a_f: float, a_k: float) -> tuple[float, float]:
 
 
 @dataclass(frozen=True)
-class NonlinearROM:
+class NonlinearROM(_SingleMode):
     """Single-mode ROM with the nonlinear EM force of Eq. (2.32).
 
     Attributes
@@ -219,21 +232,10 @@ class NonlinearROM:
     current_a: float
 
     def __post_init__(self) -> None:
-        _positive("k_rom", self.k_rom)
-        check_range("c_rom", self.c_rom, 0.0, None)
+        self._check_mode()
         _positive("|alpha|", abs(self.alpha))
         check_range("gamma", self.gamma, 0.0, None)
         check_range("current_a", self.current_a, 0.0, None)
-
-    @property
-    def omega_n(self) -> float:
-        """Structural natural frequency ``sqrt(k_rom)`` [rad/s]."""
-        return math.sqrt(self.k_rom)
-
-    @property
-    def zeta(self) -> float:
-        """Damping ratio [-]."""
-        return self.c_rom / (2.0 * self.omega_n)
 
     def force(self, q: np.ndarray, i2: np.ndarray) -> np.ndarray:
         """Modal EM force, Eq. (2.31) [m kg^1/2 s^-2]."""
