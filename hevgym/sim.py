@@ -54,7 +54,7 @@ from hevgym.errors import ConfigError
 from hevgym.params import VehicleParams, load_vehicle
 from hevgym.physics import road as road_model
 from hevgym.physics.ledger import EnergyLedger
-from hevgym.powertrain.eecvt import EECVT, SHORTFALL, StepResult
+from hevgym.powertrain.eecvt import EECVT, SHORTFALL, Demand, StepResult
 
 STEP_FIELDS = StepResult._fields
 EXTRA_FIELDS = (
@@ -515,6 +515,41 @@ def shortfall_policy(spec: SimSpec) -> str:
     return policy
 
 
+def window_demand(
+    pt, cycle: DriveCycle, dt_all: np.ndarray, i: int, j: int, v_now: float, reset: bool
+) -> tuple[Demand, np.ndarray]:
+    """What the trace asks over its steps ``i .. j-1``, one backward-facing window.
+
+    The first step starts from the speed reached, ``v_now`` (catch-up), or from the trace's
+    (``reset``, see :func:`shortfall_policy`); every later step from the trace's.
+
+    Parameters
+    ----------
+    pt
+        The powertrain (``demand(v0, v1, dt, grade)`` as :meth:`EECVT.demand`).
+    cycle : DriveCycle
+    dt_all : ndarray
+        ``np.diff(cycle.time_s)`` [s].
+    i, j : int
+        First step and one past the last.
+    v_now : float
+        Speed at the start of step ``i`` [m/s].
+    reset : bool
+        Start from the trace's speed instead of ``v_now``.
+
+    Returns
+    -------
+    (Demand, ndarray)
+        The window's demand and its step lengths [s].
+    """
+    speed = cycle.speed_mps
+    v0 = speed[i:j].copy()
+    if not reset:
+        v0[0] = v_now
+    dt = dt_all[i:j]
+    return pt.demand(v0, speed[i + 1 : j + 1], dt, cycle.grade[i:j]), dt
+
+
 def run_backward(spec: SimSpec, pt=None, window: int = 400) -> Trajectory:
     """Backward-facing quasi-static run with the multi-state controller (see module doc).
 
@@ -526,22 +561,16 @@ def run_backward(spec: SimSpec, pt=None, window: int = 400) -> Trajectory:
     pt = EECVT(v) if pt is None else pt
     ctrl = MultiStateController(v)
     cyc = spec.cycle
-    speed = cyc.speed_mps
-    grade = cyc.grade
     dt_all = np.diff(cyc.time_s)
     n = cyc.n_steps
     tol = float(spec.options.get("soc_tolerance", 1e-7))
     reset = shortfall_policy(spec) == "reset"
-    i, soc, v_now = 0, spec.soc_initial, float(speed[0])
+    i, soc, v_now = 0, spec.soc_initial, float(cyc.speed_mps[0])
     mode = ctrl.initial_mode(soc)
     chunks: list[dict[str, np.ndarray]] = []
     while i < n:
         j = min(n, i + window)
-        v0 = speed[i:j].copy()
-        if not reset:
-            v0[0] = v_now
-        dt = dt_all[i:j]
-        d = pt.demand(v0, speed[i + 1 : j + 1], dt, grade[i:j])
+        d, dt = window_demand(pt, cyc, dt_all, i, j, v_now, reset)
         state, on, w, t, first = _rule_commands(ctrl, mode, d, pt, np.full(j - i, soc), dt)
         r, soc_out, converged = _segment(pt, d, soc, on, w, t, dt, tol, first)
         cut = j - i if converged else 1

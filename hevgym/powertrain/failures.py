@@ -675,7 +675,7 @@ def run(spec):
         REST,
         MultiStateController,
     )
-    from hevgym.sim import Trajectory, make_trajectory, shortfall_policy
+    from hevgym.sim import Trajectory, make_trajectory, shortfall_policy, window_demand
 
     cfg = configuration(spec.failures)
     if not cfg.propelled:
@@ -712,11 +712,7 @@ def run(spec):
     window = 64
     while i < n:
         j = min(n, i + window)
-        v0 = speed[i:j].copy()
-        if not reset:
-            v0[0] = v_now
-        dt = dt_all[i:j]
-        d = fp.demand(v0, speed[i + 1 : j + 1], dt, grade[i:j])
+        d, dt = window_demand(fp, cyc, dt_all, i, j, v_now, reset)
         charging = mode == MODE_CHARGING
         soc_in = np.full(j - i, soc)
         for _ in range(8):
