@@ -20,30 +20,29 @@ from hevgym import cycles
 from hevgym.params import preset
 from hevgym.powertrain.eecvt import EECVT
 
-_CPU: dict[str, float] = {}
 
+def _timed(fn, repeats: int, target_s: float) -> tuple[dict, object]:
+    """Time ``fn`` as every timing here reports it.
 
-def _best_of(fn, repeats: int):
-    """Fastest wall time of ``repeats`` runs; the CPU time of that run goes to ``_CPU``."""
-    best, out = float("inf"), None
+    Returns ``({"wall_s", "cpu_s", "target_s"}, result)``: the fastest wall time of
+    ``repeats`` runs, the process CPU time of that run, the target, and ``fn``'s result.
+    """
+    best, cpu, out = float("inf"), float("nan"), None
     for _ in range(repeats):
         t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         wall = time.perf_counter() - t0
         if wall < best:
-            best = wall
-            _CPU["last"] = time.process_time() - c0
-    return best, out
+            best, cpu = wall, time.process_time() - c0
+    return {"wall_s": best, "cpu_s": cpu, "target_s": target_s}, out
 
 
 def bench_ecms_tuning_udds(repeats: int = 3) -> dict:
     pt = EECVT(preset("sedan-ch3"))
     c = cycles.load("udds")
-    wall, res = _best_of(lambda: tune_equivalence(pt, c), repeats)
+    timing, res = _timed(lambda: tune_equivalence(pt, c), repeats, 1.0)
     return {
-        "wall_s": wall,
-        "cpu_s": _CPU["last"],
-        "target_s": 1.0,
+        **timing,
         "equivalence": res.equivalence,
         "soc_deviation": res.soc_deviation,
         "passes": res.iterations,
@@ -53,11 +52,9 @@ def bench_ecms_tuning_udds(repeats: int = 3) -> dict:
 def bench_ecms_tuning_udds_hwfet(repeats: int = 3) -> dict:
     pt = EECVT(preset("sedan-ch3"))
     cs = [cycles.load("udds"), cycles.load("hwfet")]
-    wall, res = _best_of(lambda: [tune_equivalence(pt, c) for c in cs], repeats)
+    timing, res = _timed(lambda: [tune_equivalence(pt, c) for c in cs], repeats, 2.0)
     return {
-        "wall_s": wall,
-        "cpu_s": _CPU["last"],
-        "target_s": 2.0,
+        **timing,
         "equivalence_udds": res[0].equivalence,
         "equivalence_hwfet": res[1].equivalence,
     }
@@ -66,11 +63,9 @@ def bench_ecms_tuning_udds_hwfet(repeats: int = 3) -> dict:
 def bench_dp_udds(repeats: int = 1) -> dict:
     pt = EECVT(preset("sedan-ch3"))
     c = cycles.load("udds")
-    wall, sol = _best_of(lambda: solve_dp(pt, c), repeats)
+    timing, sol = _timed(lambda: solve_dp(pt, c), repeats, 20.0)
     return {
-        "wall_s": wall,
-        "cpu_s": _CPU["last"],
-        "target_s": 20.0,
+        **timing,
         "soc_points": sol.n_soc,
         "control_levels": sol.n_controls,
         "fuel_g": sol.fuel_g,
