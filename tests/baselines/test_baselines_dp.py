@@ -12,13 +12,6 @@ from baselines._common import cycle_demand, demand_at, infeasibility_g, replay
 from hevgym import cycles
 from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError
-from hevgym.params import preset
-from hevgym.powertrain.eecvt import EECVT
-
-
-@pytest.fixture(scope="module")
-def pt():
-    return EECVT(preset("sedan-ch3"))
 
 
 def _slice(name: str, start: int, n_steps: int) -> DriveCycle:

@@ -20,11 +20,6 @@ from hevgym.params import preset
 from hevgym.powertrain.eecvt import EECVT
 
 
-@pytest.fixture(scope="module")
-def pt():
-    return EECVT(preset("sedan-ch3"))
-
-
 def _slice(name: str, start: int, n_steps: int) -> DriveCycle:
     c = cycles.load(name)
     sl = slice(start, start + n_steps + 1)
