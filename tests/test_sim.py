@@ -9,7 +9,6 @@ import pytest
 import hevgym
 from hevgym import cycles, metrics, sim
 from hevgym.controllers.rule_based import STATE_NAMES, MultiStateController
-from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError
 from hevgym.params import preset
 from hevgym.powertrain.eecvt import EECVT
@@ -18,11 +17,6 @@ from hevgym.powertrain.eecvt import EECVT
 @pytest.fixture(scope="module")
 def sedan():
     return preset("sedan-ch3")
-
-
-def _slice(name: str, n: int) -> DriveCycle:
-    c = cycles.load(name)
-    return DriveCycle(f"{name}[:{n}]", c.time_s[: n + 1], c.speed_mps[: n + 1])
 
 
 def _stepwise(vehicle, cycle, soc0):
@@ -46,9 +40,9 @@ def _stepwise(vehicle, cycle, soc0):
     return np.array(fuel), np.array(socs), np.array(states)
 
 
-def test_backward_segments_equal_stepwise(sedan):
+def test_backward_segments_equal_stepwise(sedan, cycle_part):
     """The segmented batch evaluation reproduces the sequential simulation."""
-    cyc = _slice("udds", 300)
+    cyc = cycle_part("udds", 0, 300)
     soc0 = 0.452  # crosses SOC_med early: normal -> charging -> ...
     traj = hevgym.simulate(sedan, cyc, mode="backward", soc_initial=soc0)
     fuel, socs, states = _stepwise(sedan, cyc, soc0)
@@ -123,8 +117,8 @@ def test_cumulative_corrected_series_ends_at_summary(sedan):
     assert series[-1] == pytest.approx(traj.summary()["mpg_soc_corrected_eq330"])
 
 
-def test_dataframe_and_signals(sedan):
-    traj = hevgym.simulate(sedan, _slice("udds", 60), mode="backward")
+def test_dataframe_and_signals(sedan, cycle_part):
+    traj = hevgym.simulate(sedan, cycle_part("udds", 0, 60), mode="backward")
     df = traj.to_dataframe()
     for col in ("speed_mps", "speed_ref_mps", "soc", "state", "engine_torque_nm",
                 "a_elec_power_w", "b_torque_nm", "brake_torque_nm", "fuel_rate_g_s",
@@ -134,7 +128,7 @@ def test_dataframe_and_signals(sedan):
     assert set(df["state_name"]) <= set(STATE_NAMES.values())
 
 
-def test_errors_and_registry(sedan):
+def test_errors_and_registry(sedan, cycle_part):
     with pytest.raises(ConfigError, match="fidelity"):
         hevgym.simulate(sedan, "udds", fidelity="warp")
     with pytest.raises(ConfigError, match="mode"):
@@ -152,20 +146,20 @@ def test_errors_and_registry(sedan):
         return sim.run_backward(spec)
 
     sim.register_fidelity("test-dummy", runner)
-    traj = hevgym.simulate(sedan, _slice("udds", 30), fidelity="test-dummy", mode="backward")
+    traj = hevgym.simulate(sedan, cycle_part("udds", 0, 30), fidelity="test-dummy", mode="backward")
     assert seen["spec"].dt_s == 1.0 and len(traj) == 30
     assert "test-dummy" in sim.available_fidelities()
 
 
-def test_dt_resampling(sedan):
-    traj = hevgym.simulate(sedan, _slice("hwfet", 120), mode="backward", dt_s=2.0)
+def test_dt_resampling(sedan, cycle_part):
+    traj = hevgym.simulate(sedan, cycle_part("hwfet", 0, 120), mode="backward", dt_s=2.0)
     assert len(traj) == 60 and traj.dt_s == 2.0
     assert metrics.max_speed_error(traj.speed_ref_mps, traj.speed_mps) < 1e-9
 
 
-def test_forward_segments_equal_stepwise(sedan):
+def test_forward_segments_equal_stepwise(sedan, cycle_part):
     """Forward mode: batched segments reproduce the step-by-step resolution."""
-    cyc = _slice("us06", 150)  # hard launches (boost re-decisions) and a mode change
+    cyc = cycle_part("us06", 0, 150)  # hard launches (boost re-decisions) and a mode change
     kw = {"mode": "forward", "soc_initial": 0.452}
     a = hevgym.simulate(sedan, cyc, **kw)
     b = hevgym.simulate(sedan, cyc, forward_stepwise=True, **kw)

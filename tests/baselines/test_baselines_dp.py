@@ -9,16 +9,7 @@ import pytest
 
 from baselines import dp
 from baselines._common import cycle_demand, demand_at, infeasibility_g, replay
-from hevgym import cycles
-from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError
-
-
-def _slice(name: str, start: int, n_steps: int) -> DriveCycle:
-    c = cycles.load(name)
-    sl = slice(start, start + n_steps + 1)
-    return DriveCycle(f"{name}[{start}:]", c.time_s[sl] - c.time_s[start], c.speed_mps[sl])
-
 
 # --- a toy whose successors land on grid nodes: DP equals brute force exactly -------------
 
@@ -106,8 +97,8 @@ def test_toy_dp_is_not_greedy():
 
 
 @pytest.mark.parametrize("start", [20, 190])
-def test_dp_matches_enumeration_on_eecvt(pt, start):
-    sl = _slice("udds", start, 5)
+def test_dp_matches_enumeration_on_eecvt(pt, start, cycle_part):
+    sl = cycle_part("udds", start, 5)
     acts = np.array([-1.0, -0.2, 0.6])
     soc0 = 0.55
     seqs = np.array(list(itertools.product(range(3), repeat=5)))
@@ -159,9 +150,9 @@ def test_bad_grid_options():
         dp.soc_grid(0.2, 0.9, 101, 0.95)
 
 
-def test_cached_stages_equal_fresh_evaluations(pt):
+def test_cached_stages_equal_fresh_evaluations(pt, cycle_part):
     """Steps with equal demand (standstill) are evaluated once; the values are unchanged."""
-    sl = _slice("udds", 0, 40)  # starts with 20 s of idling
+    sl = cycle_part("udds", 0, 40)  # starts with 20 s of idling
     sol = dp.solve_dp(pt, sl, n_soc=41)
     stage = dp._EecvtStage(pt, cycle_demand(pt, sl), sl.dt_s, sol.actions)
     values, _ = dp.bellman(
@@ -173,8 +164,8 @@ def test_cached_stages_equal_fresh_evaluations(pt):
     np.testing.assert_array_equal(values, sol.values)
 
 
-def test_dp_is_charge_sustaining_and_follows_trace(pt):
-    sl = _slice("udds", 160, 120)
+def test_dp_is_charge_sustaining_and_follows_trace(pt, cycle_part):
+    sl = cycle_part("udds", 160, 120)
     sol = dp.solve_dp(pt, sl, n_soc=201, soc_range=(0.45, 0.65))
     h = sol.grid[1] - sol.grid[0]
     assert abs(sol.soc_final - sol.soc_initial) < h

@@ -20,12 +20,6 @@ from hevgym.params import preset
 from hevgym.powertrain.eecvt import EECVT
 
 
-def _slice(name: str, start: int, n_steps: int) -> DriveCycle:
-    c = cycles.load(name)
-    sl = slice(start, start + n_steps + 1)
-    return DriveCycle(f"{name}[{start}:]", c.time_s[sl] - c.time_s[start], c.speed_mps[sl])
-
-
 def test_choose_is_the_minimum_over_candidates_one_by_one(pt):
     d = pt.demand(8.0, 9.0, 1.0)
     acts = action_grid(21)
@@ -83,8 +77,8 @@ def test_shortfall_candidates_lose(pt):
     assert float(r.speed_error_mps) == pytest.approx(errors.min(), abs=1e-9)
 
 
-def test_relaxation_equals_sequential_run(pt):
-    sl = _slice("udds", 0, 300)
+def test_relaxation_equals_sequential_run(pt, cycle_part):
+    sl = cycle_part("udds", 0, 300)
     s = np.array([2.6, 3.0, 3.3])
     fast = run_ecms(pt, sl, s, method="relaxation")
     slow = run_ecms(pt, sl, s, method="sequential")
@@ -96,10 +90,10 @@ def test_relaxation_equals_sequential_run(pt):
     assert np.all(np.diff(fast.soc_deviation) > 0)
 
 
-def test_run_matches_exact_replay_of_its_actions(pt):
+def test_run_matches_exact_replay_of_its_actions(pt, cycle_part):
     from baselines._common import replay
 
-    sl = _slice("hwfet", 100, 200)
+    sl = cycle_part("hwfet", 100, 200)
     run = run_ecms(pt, sl, 3.1)
     rep = replay(pt, sl, run.actions[:, 0], 0.55)
     np.testing.assert_allclose(rep.soc, run.soc[:, 0], rtol=0, atol=1e-12)
@@ -118,8 +112,8 @@ def test_secant_tuning_converges_on_every_shipped_cycle(pt, name):
         assert seq.soc_deviation[0] == pytest.approx(res.soc_deviation, abs=1e-12)
 
 
-def test_tuning_sequential_method_agrees(pt):
-    sl = _slice("udds", 0, 150)
+def test_tuning_sequential_method_agrees(pt, cycle_part):
+    sl = cycle_part("udds", 0, 150)
     a = tune_equivalence(pt, sl, method="relaxation")
     b = tune_equivalence(pt, sl, method="sequential")
     assert abs(a.soc_deviation) <= 1e-3 and abs(b.soc_deviation) <= 1e-3
@@ -136,8 +130,8 @@ def test_unbalanceable_cycle_raises(pt):
     assert info.value.closest_factor is None  # no factor comes close: SOC_d keeps its sign
 
 
-def test_tuning_iteration_bound(pt):
-    sl = _slice("udds", 0, 300)
+def test_tuning_iteration_bound(pt, cycle_part):
+    sl = cycle_part("udds", 0, 300)
     with pytest.raises(ConvergenceError, match="max_iter=1") as info:
         tune_equivalence(pt, sl, max_iter=1, initial=(1.0, 6.0), tol=1e-9)
     # The closest factor is reported so that a finer grid can start from it.
@@ -154,13 +148,13 @@ def test_demand_matches_cycle(pt):
     assert float(demand_at(d, k).shaft_torque_nm) == pytest.approx(float(one.shaft_torque_nm))
 
 
-def test_runs_after_a_shortfall_start_from_the_speed_reached():
+def test_runs_after_a_shortfall_start_from_the_speed_reached(cycle_part):
     """midsize-ch4 cannot follow US06's launches: the next step starts from the speed reached
     (as in the env); relaxation, stepping and the exact replay agree on that."""
     from baselines._common import replay
 
     pt = EECVT(preset("midsize-ch4"))
-    sl = _slice("us06", 0, 60)
+    sl = cycle_part("us06", 0, 60)
     fast = run_ecms(pt, sl, 2.75)
     slow = run_ecms(pt, sl, 2.75, method="sequential")
     assert fast.speed_error_mps.max() > 0.1  # the slice has shortfalls
@@ -173,13 +167,13 @@ def test_runs_after_a_shortfall_start_from_the_speed_reached():
     np.testing.assert_allclose(rep.fuel_g, fast.fuel_g[:, 0], rtol=1e-12, atol=1e-12)
 
 
-def test_reused_reference_steps_give_the_stepwise_decisions():
+def test_reused_reference_steps_give_the_stepwise_decisions(cycle_part):
     """Reusing the reference steps (and skipping candidates by the cost bound) changes no
     decision, fuel or SOC: checked on a Chapter 4 design whose engine is often derated."""
     from hevgym.design.space import latin_hypercube, vehicle_for_design
 
     pt = EECVT(vehicle_for_design(latin_hypercube(240, 0)[3]))
-    sl = _slice("udds", 0, 400)
+    sl = cycle_part("udds", 0, 400)
     s = np.array([2.4, 2.8, 3.3])
     fast = run_ecms(pt, sl, s)
     slow = run_ecms(pt, sl, s, reuse_steps=False)
@@ -221,11 +215,11 @@ def test_tuning_runs_each_factor_exactly_once(monkeypatch):
     assert np.count_nonzero(close) == f.size  # each factor only matches itself
 
 
-def test_relaxation_from_a_near_guess_ends_after_two_sweeps_at_the_sequential_run(pt):
+def test_relaxation_from_a_near_guess_ends_after_two_sweeps_at_the_sequential_run(pt, cycle_part):
     # From a guess with the right decisions but the SOC off by 1e-5, Jacobi sweeps shrink
     # the error by the increments' sensitivity to the SOC only; settling the reused
     # candidates' increments between sweeps lets the second sweep reproduce its guess.
-    sl = _slice("hwfet", 100, 200)
+    sl = cycle_part("hwfet", 100, 200)
     slow = run_ecms(pt, sl, 3.1, method="sequential")
     guess = slow.soc + 1e-5 * np.linspace(0.0, 1.0, slow.soc.shape[0])[:, None]
     fast = run_ecms(pt, sl, 3.1, soc_guess=guess, speed_guess=slow.speed_mps)
@@ -237,12 +231,12 @@ def test_relaxation_from_a_near_guess_ends_after_two_sweeps_at_the_sequential_ru
     assert jacobi.sweeps > fast.sweeps
 
 
-def test_trailing_stretches_settle_between_sweeps():
+def test_trailing_stretches_settle_between_sweeps(cycle_part):
     # midsize-ch4 trails US06's launches for several steps in a row; Jacobi sweeps move a
     # speed error one step along such a stretch per sweep, the settled guesses the whole
     # stretch at once. Both end at the sequential run.
     pt = EECVT(preset("midsize-ch4"))
-    sl = _slice("us06", 0, 120)
+    sl = cycle_part("us06", 0, 120)
     slow = run_ecms(pt, sl, 2.75, method="sequential")
     trails = slow.speed_mps[1:-1, 0] < sl.speed_mps[1:-1] - 1e-9
     assert np.count_nonzero(trails[1:] & trails[:-1]) >= 2  # stretches of 2+ steps
@@ -255,7 +249,7 @@ def test_trailing_stretches_settle_between_sweeps():
     assert fast.sweeps < jacobi.sweeps
 
 
-def test_one_engine_command_is_stepped_once(monkeypatch):
+def test_one_engine_command_is_stepped_once(monkeypatch, cycle_part):
     """Every level below the engine's least power is "engine off": those candidates share
     one command and are stepped once, their values copied. The reference steps and the
     runs (exact steps of those candidates included) are bit for bit those of stepping
@@ -279,7 +273,7 @@ def test_one_engine_command_is_stepped_once(monkeypatch):
         idx = np.arange(np.size(on))
         return idx, idx, idx
 
-    sl = _slice("udds", 0, 400)
+    sl = cycle_part("udds", 0, 400)
     s = np.array([2.4, 2.8, 3.3])
     tr = ecms._trace(pt, sl)
     soc0 = pt.vehicle.soc_initial

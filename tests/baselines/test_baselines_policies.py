@@ -12,15 +12,7 @@ from baselines import ECMS, AdaptiveECMS, DynamicProgramming, RuleBased
 from baselines.dp import solve_dp
 from baselines.ecms import run_ecms
 from baselines.policies import soc_penalty_eq513
-from hevgym import cycles
-from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError
-
-
-def _slice(name: str, start: int, n_steps: int) -> DriveCycle:
-    c = cycles.load(name)
-    sl = slice(start, start + n_steps + 1)
-    return DriveCycle(f"{name}-part", c.time_s[sl] - c.time_s[start], c.speed_mps[sl])
 
 
 def _drive(env, policy):
@@ -36,8 +28,8 @@ def _drive(env, policy):
 
 
 @pytest.fixture(scope="module")
-def part():
-    return _slice("udds", 0, 150)
+def part(cycle_part):
+    return cycle_part("udds", 0, 150)
 
 
 def test_exports_are_lazy_and_complete():
@@ -151,9 +143,9 @@ def test_predict_batch_shape_and_bad_env(part):
         ECMS.from_env(object())
 
 
-def test_ecms_and_dp_through_env_with_shortfalls():
+def test_ecms_and_dp_through_env_with_shortfalls(cycle_part):
     """On US06's first minute midsize-ch4 falls short; env runs match the model runs."""
-    part = _slice("us06", 0, 60)
+    part = cycle_part("us06", 0, 60)
     env = gym.make("EECVT-US06-v0", vehicle="midsize-ch4", cycle=part)
     env.reset()
     pol = ECMS.from_env(env)

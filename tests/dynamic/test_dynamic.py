@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from hevgym import cycles
 from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError
 from hevgym.params import preset
@@ -18,15 +17,10 @@ VEH = preset("sedan-ch3")
 LINE = engine_model.optimal_line(VEH.engine)
 
 
-def _slice(name: str, a: int, b: int) -> DriveCycle:
-    c = cycles.load(name)
-    return DriveCycle(f"{name}[{a}:{b}]", c.time_s[a : b + 1] - c.time_s[a], c.speed_mps[a : b + 1])
-
-
 @pytest.fixture(scope="module")
-def driving_run():
+def driving_run(cycle_part):
     """30 s of UDDS driving with the engine charging throughout (SOC below soc_med)."""
-    cyc = _slice("udds", 20, 50)
+    cyc = cycle_part("udds", 20, 30)
     qs = quasi_static_run(VEH, cyc, 0.44)
     assert qs.schedule.engine_on.all()
     r = dyn.run_dynamic(VEH, cyc, qs.schedule, soc_initial=0.44)
@@ -137,9 +131,9 @@ def test_bad_inputs_raise():
         dyn.run_dynamic(VEH, odd, Schedule(np.zeros(2, bool), np.zeros(2), np.zeros(2)))
 
 
-def test_registered_as_simulate_fidelity():
+def test_registered_as_simulate_fidelity(cycle_part):
     sim = pytest.importorskip("hevgym.sim")
-    cyc = _slice("udds", 0, 30)
+    cyc = cycle_part("udds", 0, 30)
     traj = sim.simulate(VEH, cyc, fidelity="dynamic", soc_initial=0.44)
     ref = sim.simulate(VEH, cyc, fidelity="quasi-static", soc_initial=0.44)
     assert traj.fidelity == "dynamic"

@@ -7,9 +7,8 @@ import numpy as np
 import pytest
 
 import hevgym  # noqa: F401  (registers the env ids)
-from hevgym import cycles, sim
+from hevgym import sim
 from hevgym.controllers import rule_based as rb
-from hevgym.cycles import DriveCycle
 from hevgym.errors import ConfigError
 from hevgym.params import preset
 from hevgym.powertrain import dynamic as dyn
@@ -17,15 +16,10 @@ from hevgym.powertrain import dynamic as dyn
 VEH = preset("sedan-ch3")
 
 
-def _slice(name: str, a: int, b: int) -> DriveCycle:
-    c = cycles.load(name)
-    return DriveCycle(f"{name}[{a}:{b}]", c.time_s[a : b + 1] - c.time_s[a], c.speed_mps[a : b + 1])
-
-
 @pytest.fixture(scope="module")
-def rule_run():
+def rule_run(cycle_part):
     """The first 60 s of UDDS at SOC 0.46: EV driving with boost on the hard accelerations."""
-    cyc = _slice("udds", 0, 60)
+    cyc = cycle_part("udds", 0, 60)
     return cyc, dyn.run_dynamic(VEH, cyc, controller="rule", soc_initial=0.46)
 
 
@@ -55,8 +49,8 @@ def test_rule_controller_decides_from_the_dynamic_state(rule_run):
     assert np.max(np.abs(s["speed_error_max_mps"])) < 0.1
 
 
-def test_rule_controller_charges_below_soc_med():
-    cyc = _slice("udds", 20, 40)
+def test_rule_controller_charges_below_soc_med(cycle_part):
+    cyc = cycle_part("udds", 20, 20)
     r = dyn.run_dynamic(VEH, cyc, controller="rule", soc_initial=0.445)
     assert np.all(r.steps["state"] == rb.CHARGING)
     assert np.all(r.steps["soc_mode"] == rb.MODE_CHARGING)
@@ -64,8 +58,8 @@ def test_rule_controller_charges_below_soc_med():
     assert r.steps["soc"][-1] > 0.445  # the engine charges the battery
 
 
-def test_simulate_runs_the_controller_or_replays_the_quasi_static_schedule():
-    cyc = _slice("udds", 0, 30)
+def test_simulate_runs_the_controller_or_replays_the_quasi_static_schedule(cycle_part):
+    cyc = cycle_part("udds", 0, 30)
     own = sim.simulate(VEH, cyc, fidelity="dynamic", soc_initial=0.46)
     replay = sim.simulate(VEH, cyc, fidelity="dynamic", soc_initial=0.46, engine_schedule="replay")
     ref = sim.simulate(VEH, cyc, soc_initial=0.46)
