@@ -39,3 +39,18 @@ def assert_finite_info(info: dict, where: str = "info") -> None:
 @pytest.fixture(scope="session")
 def check_finite_info():
     return assert_finite_info
+
+
+def assert_same_ppo_policies(paths) -> None:
+    """The PPO models saved at the two ``paths`` hold bit-identical policy parameters."""
+    import torch
+    from stable_baselines3 import PPO
+
+    first, second = (PPO.load(p, device="cpu").policy.parameters() for p in paths)
+    for a, b in zip(first, second, strict=True):
+        assert torch.equal(a, b)
+
+
+@pytest.fixture(scope="session")
+def check_same_ppo_policies():
+    return assert_same_ppo_policies

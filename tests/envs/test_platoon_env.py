@@ -329,10 +329,9 @@ def test_supersuit_vectorisation_for_parameter_sharing():
     vec.close()
 
 
-def test_shared_ppo_training_smoke_is_reproducible(tmp_path):
+def test_shared_ppo_training_smoke_is_reproducible(tmp_path, check_same_ppo_policies):
     pytest.importorskip("supersuit")
-    torch = pytest.importorskip("torch")
-    from stable_baselines3 import PPO
+    pytest.importorskip("torch")
 
     from agents.platoon import train_shared_ppo
 
@@ -344,9 +343,7 @@ def test_shared_ppo_training_smoke_is_reproducible(tmp_path):
         "warm_start_episodes": 1,
     }
     paths = [train_shared_ppo(tmp_path / f"run{i}.zip", **kw) for i in range(2)]
-    models = [PPO.load(p, device="cpu") for p in paths]
-    for a, b in zip(models[0].policy.parameters(), models[1].policy.parameters(), strict=True):
-        assert torch.equal(a, b)
+    check_same_ppo_policies(paths)
     card = (tmp_path / "run0.json").read_text()
     assert '"parameter_sharing": true' in card and '"timesteps": 96' in card
 

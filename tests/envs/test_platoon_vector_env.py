@@ -141,10 +141,9 @@ def test_native_sb3_vec_env_gives_supersuits_streams():
         make_vec_env(1, vectoriser="ray")
 
 
-def test_shared_ppo_trains_the_same_policy_on_either_vectoriser(tmp_path):
+def test_shared_ppo_trains_the_same_policy_on_either_vectoriser(tmp_path, check_same_ppo_policies):
     pytest.importorskip("supersuit")
-    torch = pytest.importorskip("torch")
-    from stable_baselines3 import PPO
+    pytest.importorskip("torch")
 
     from agents.platoon import train_shared_ppo
 
@@ -157,6 +156,4 @@ def test_shared_ppo_trains_the_same_policy_on_either_vectoriser(tmp_path):
     }
     paths = [train_shared_ppo(tmp_path / f"{v}.zip", vectoriser=v, **kw)
              for v in ("supersuit", "native")]  # fmt: skip
-    models = [PPO.load(p, device="cpu") for p in paths]
-    for a, b in zip(models[0].policy.parameters(), models[1].policy.parameters(), strict=True):
-        assert torch.equal(a, b)
+    check_same_ppo_policies(paths)
