@@ -3,19 +3,9 @@ frequency)."""
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
-
-def _best_of(func, repeat: int = 20) -> float:
-    func()  # warm-up (imports, caches)
-    best = np.inf
-    for _ in range(repeat):
-        t = time.perf_counter()
-        func()
-        best = min(best, time.perf_counter() - t)
-    return float(best)
+from hevgym.benchmarks import best_wall_s
 
 
 def linear_one_frequency() -> dict:
@@ -23,7 +13,7 @@ def linear_one_frequency() -> dict:
     from hevgym.ems.rom import linear_steady_state, seed_linear_rom
 
     rom = seed_linear_rom()
-    wall = _best_of(lambda: linear_steady_state(rom, 0.9 * rom.omega_n))
+    wall = best_wall_s(lambda: linear_steady_state(rom, 0.9 * rom.omega_n), 20)
     return {"wall_s": wall, "target_s": 1e-3, "seed_s": 31.0e-3}
 
 
@@ -32,7 +22,7 @@ def nonlinear_one_frequency() -> dict:
     from hevgym.ems.rom import nonlinear_steady_state, seed_nonlinear_rom
 
     rom = seed_nonlinear_rom()
-    wall = _best_of(lambda: nonlinear_steady_state(rom, 0.8 * rom.omega_n), repeat=10)
+    wall = best_wall_s(lambda: nonlinear_steady_state(rom, 0.8 * rom.omega_n), 10)
     return {"wall_s": wall, "target_s": 30e-3, "seed_s": 953e-3}
 
 
@@ -42,7 +32,7 @@ def stability_chart_200() -> dict:
 
     delta = np.linspace(-0.25, 1.5, 200)
     eps = np.linspace(0.0, 1.0, 200)
-    wall = _best_of(lambda: stability_chart(delta, eps, 0.05), repeat=2)
+    wall = best_wall_s(lambda: stability_chart(delta, eps, 0.05), 2)
     return {"wall_s": wall, "target_s": 10.0}
 
 
@@ -52,7 +42,7 @@ def linear_sweep_401() -> dict:
 
     rom = seed_linear_rom()
     ratios = np.linspace(0.5, 2.5, 401)
-    wall = _best_of(lambda: sweep(rom, ratios), repeat=3)
+    wall = best_wall_s(lambda: sweep(rom, ratios), 3)
     return {"wall_s": wall, "per_frequency_s": wall / ratios.size}
 
 

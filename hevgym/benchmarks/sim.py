@@ -8,17 +8,7 @@ same cycle). Best of ten after one warm-up run (presets, optimal line and import
 
 from __future__ import annotations
 
-import time
-
-
-def _best(fn, n: int) -> float:
-    fn()
-    best = float("inf")
-    for _ in range(n):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
-    return best
+from hevgym.benchmarks import best_wall_s
 
 
 def bench_backward_udds() -> dict[str, float]:
@@ -26,7 +16,7 @@ def bench_backward_udds() -> dict[str, float]:
     from hevgym.params import preset
 
     vehicle, cycle = preset("sedan-ch3"), cycles.load("udds")
-    wall = _best(lambda: sim.simulate(vehicle, cycle, mode="backward", dt_s=1.0), 10)
+    wall = best_wall_s(lambda: sim.simulate(vehicle, cycle, mode="backward", dt_s=1.0), 10)
     return {"wall_s": wall, "target_s": 0.05, "steps": float(cycle.n_steps)}
 
 
@@ -35,7 +25,7 @@ def bench_forward_udds() -> dict[str, float]:
     from hevgym.params import preset
 
     vehicle, cycle = preset("sedan-ch3"), cycles.load("udds")
-    wall = _best(lambda: sim.simulate(vehicle, cycle, mode="forward", dt_s=1.0), 1)
+    wall = best_wall_s(lambda: sim.simulate(vehicle, cycle, mode="forward", dt_s=1.0), 1)
     return {"wall_s": wall, "substep_s": 0.01, "steps": float(cycle.n_steps)}
 
 
