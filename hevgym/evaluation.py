@@ -363,13 +363,11 @@ def plot_comparison(episodes: Sequence[Episode], directory: str | Path) -> list[
 
     Returns the written PNG paths (``<dir>/<cycle>_soc.png``, ``_fuel.png``, ``_bsfc.png``).
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     from hevgym.params import load_vehicle
     from hevgym.physics import engine as engine_model
+    from hevgym.plotting import pyplot, save_figure
+
+    plt = pyplot()
 
     out_dir = Path(directory)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -391,7 +389,7 @@ def plot_comparison(episodes: Sequence[Episode], directory: str | Path) -> list[
             ax.set_ylabel(ylabel)
             ax.set_title(title)
             ax.legend(fontsize=8)
-            written.append(_save(fig, out_dir / f"{safe}_{kind}.png"))
+            written.append(save_figure(fig, out_dir / f"{safe}_{kind}.png", dpi=120))
 
         veh = load_vehicle(eps[0].row["vehicle"])
         eng = veh.engine
@@ -422,7 +420,7 @@ def plot_comparison(episodes: Sequence[Episode], directory: str | Path) -> list[
         ax.set_ylabel("engine torque [N·m]")
         ax.set_title(f"Engine operating points on {cycle} (BSFC contours in g/kWh)")
         ax.legend(fontsize=7, loc="lower right")
-        written.append(_save(fig, out_dir / f"{safe}_bsfc.png"))
+        written.append(save_figure(fig, out_dir / f"{safe}_bsfc.png", dpi=120))
     return written
 
 
@@ -432,13 +430,3 @@ def _soc_series(ep: Episode) -> tuple[np.ndarray, np.ndarray]:
 
 def _fuel_series(ep: Episode) -> tuple[np.ndarray, np.ndarray]:
     return ep.time_s[1:], np.cumsum(ep.traces["fuel_g"])
-
-
-def _save(fig, path: Path) -> Path:
-    """Write ``fig`` as a 120-dpi PNG and release it."""
-    import matplotlib.pyplot as plt
-
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
