@@ -95,8 +95,10 @@ def evaluate_design(
     -------
     dict
         ``feasible``, ``violations`` (constraint names), ``mpg_udds``, ``mpg_hwfet``,
-        ``mpg_combined``, ``j_c``, ``equivalence_udds``, ``equivalence_hwfet``, ``wall_s``,
-        ``error`` (None unless ECMS could not balance a cycle).
+        ``mpg_combined``, ``j_c``, ``equivalence_udds``, ``equivalence_hwfet``,
+        ``max_speed_error_mps`` (the largest speed error behind either trace [m/s]; these
+        three where ECMS balances both cycles), ``wall_s``, ``error`` (None unless ECMS
+        could not balance a cycle).
     """
     start = time.perf_counter()
     x = as_designs(x)[0]

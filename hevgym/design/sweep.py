@@ -41,6 +41,9 @@ RESULT_FIELDS = (
     "wall_s",
     "error",
 )
+# Result fields added since the first stores; a store, CSV or Parquet file without them reads
+# as nulls (the largest speed error behind either trace [m/s], for the trace-following check).
+OPTIONAL_FIELDS = ("max_speed_error_mps",)
 
 
 def _connect(db: str | Path) -> sqlite3.Connection:
@@ -50,8 +53,14 @@ def _connect(db: str | Path) -> sqlite3.Connection:
     con.execute(
         "CREATE TABLE IF NOT EXISTS designs (idx INTEGER PRIMARY KEY, "
         f"{cols}, feasible INTEGER, violations TEXT, mpg_udds REAL, mpg_hwfet REAL, "
-        "mpg_combined REAL, j_c REAL, wall_s REAL, error TEXT)"
+        "mpg_combined REAL, j_c REAL, wall_s REAL, error TEXT, max_speed_error_mps REAL)"
     )
+    # A store written before a field existed gains it as a column of nulls (at the end, as a
+    # new store has it), so it resumes and exports like a new one.
+    have = {row[1] for row in con.execute("PRAGMA table_info(designs)")}
+    for name in OPTIONAL_FIELDS:
+        if name not in have:
+            con.execute(f"ALTER TABLE designs ADD COLUMN {name} REAL")
     con.commit()
     return con
 
@@ -84,6 +93,7 @@ def _write(con: sqlite3.Connection, idx: int, x: np.ndarray, result: dict[str, A
         json.dumps(list(result.get("violations", []))),
         *(result.get(k) for k in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s")),
         result.get("error"),
+        *(result.get(k) for k in OPTIONAL_FIELDS),
     ]
     marks = ", ".join("?" * len(values))
     con.execute(f"INSERT OR IGNORE INTO designs VALUES ({marks})", values)
@@ -196,8 +206,9 @@ def _table(columns: dict[str, list]) -> dict[str, np.ndarray]:
         "feasible": np.array([bool(int(v)) for v in columns["feasible"]], dtype=bool),
         "violations": _objects([json.loads(v) for v in columns["violations"]]),
     }
-    for name in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s"):
-        out[name] = np.array([np.nan if v is None else v for v in columns[name]], dtype=float)
+    for name in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s", *OPTIONAL_FIELDS):
+        values = columns.get(name, [None] * len(columns["idx"]))
+        out[name] = np.array([np.nan if v is None else v for v in values], dtype=float)
     out["error"] = _objects(columns["error"])
     return out
 
@@ -247,6 +258,7 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
         return None if v == "" else float(v)
 
     numeric = (*NAMES, "mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s")
+    numeric += tuple(k for k in OPTIONAL_FIELDS if k in (reader.fieldnames or []))
     columns: dict[str, list] = {k: [num(r[k]) for r in rows] for k in numeric}
     columns["idx"] = [int(r["idx"]) for r in rows]
     columns["feasible"] = [int(r["feasible"]) for r in rows]
@@ -268,7 +280,7 @@ def _parquet_schema():
          ("feasible", pa.int64()), ("violations", pa.string()),
          *((name, pa.float64()) for name in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c",
                                               "wall_s")),
-         ("error", pa.string())]
+         ("error", pa.string()), *((name, pa.float64()) for name in OPTIONAL_FIELDS)]
     )  # fmt: skip
 
 
@@ -306,7 +318,8 @@ def read_parquet(path: str | Path) -> dict[str, np.ndarray]:
     _, pq = _parquet()
     path = Path(path)
     columns = pq.read_table(path).to_pydict()
-    missing = [k for k in _parquet_schema().names if k not in columns]
+    need = [k for k in _parquet_schema().names if k not in OPTIONAL_FIELDS]
+    missing = [k for k in need if k not in columns]
     if missing:
         raise ConfigError(f"{path}: missing column(s) {', '.join(missing)}")
     return _table(columns)
@@ -420,6 +433,7 @@ def import_csv(path: str | Path, db: str | Path, n: int, seed: int) -> int:
                     "j_c": num("j_c"),
                     "wall_s": num("wall_s"),
                     "error": row["error"] or None,
+                    **{k: num(k) for k in OPTIONAL_FIELDS if k in row},
                 }
                 _write(con, idx, designs[idx], result)
                 stored += 1

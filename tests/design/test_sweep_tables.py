@@ -1,0 +1,150 @@
+"""Sweep tables: Parquet export, pooling with stores and CSVs, fields added since the first
+stores (older stores and tables read them as nulls)."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hevgym.cli import main
+from hevgym.design.space import NAMES
+from hevgym.design.sweep import (
+    export_csv,
+    export_parquet,
+    import_csv,
+    load_results,
+    load_table,
+    read_csv,
+    read_parquet,
+    run_sweep,
+)
+from hevgym.errors import ConfigError, OptionalDependencyError
+
+from .test_surrogate_pool import _same, fake_ecms
+
+
+def test_parquet_reads_back_what_the_store_holds_with_typed_columns(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    db = tmp_path / "s.db"
+    run_sweep(30, 4, db, fake_ecms, workers=1, progress=False)
+    stored = load_results(db)
+    assert np.isnan(stored["mpg_udds"]).any(), "the fixture should include unbalanced designs"
+    path = export_parquet(db, tmp_path / "s.parquet")
+    _same(read_parquet(path), stored)
+    schema = pq.read_schema(path)
+    assert schema.field("idx").type == pa.int64()
+    assert schema.field("P_Ar").type == pa.float64()
+    assert schema.field("violations").type == pa.string()
+    # A design ECMS could not balance has a null MPG and its error, as in the store.
+    table = pq.read_table(path).to_pydict()
+    unbalanced = [k for k, e in enumerate(table["error"]) if e is not None]
+    assert unbalanced and all(table["mpg_udds"][k] is None for k in unbalanced)
+
+
+def test_load_table_pools_parquet_csv_and_store_once_each(tmp_path):
+    run_sweep(20, 1, tmp_path / "a.db", fake_ecms, workers=1, progress=False)
+    run_sweep(12, 2, tmp_path / "b.db", fake_ecms, workers=1, progress=False)
+    pq_a = export_parquet(tmp_path / "a.db", tmp_path / "a.parquet")
+    csv_b = export_csv(tmp_path / "b.db", tmp_path / "b.csv.gz")
+    table = load_table(pq_a, csv_b, tmp_path / "a.db")
+    assert len(table["idx"]) == 32  # the store repeats the Parquet file's designs
+    assert np.array_equal(np.bincount(table["source"]), [20, 12])
+
+
+def test_parquet_missing_a_column_is_refused_by_name(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    bad = tmp_path / "bad.parquet"
+    pq.write_table(pa.table({"idx": [0], "P_Ar": [30.0]}), bad)
+    with pytest.raises(ConfigError, match=r"bad\.parquet: missing column\(s\) T_Ar"):
+        read_parquet(bad)
+
+
+def test_parquet_without_pyarrow_names_the_extra(tmp_path, monkeypatch):
+    run_sweep(3, 0, tmp_path / "s.db", fake_ecms, workers=1, progress=False)
+    monkeypatch.setitem(sys.modules, "pyarrow", None)  # import pyarrow now fails
+    monkeypatch.setitem(sys.modules, "pyarrow.parquet", None)
+    with pytest.raises(OptionalDependencyError, match=r"hevgym\[parquet\]"):
+        export_parquet(tmp_path / "s.db", tmp_path / "s.parquet")
+
+
+def test_design_sweep_exports_parquet(tmp_path):
+    db, out = tmp_path / "s.db", tmp_path / "s.parquet"
+    rc = main(["design", "sweep", "--n", "6", "--seed", "1", "--static", "--workers", "1",
+               "--db", str(db), "--parquet", str(out)])  # fmt: skip
+    assert rc == 0
+    _same(read_parquet(out), load_results(db))
+
+
+def ecms_with_speed_error(x: np.ndarray) -> dict:
+    """:func:`fake_ecms` plus the largest speed error of a balanced design (a function of
+    the design, so each design's value is known)."""
+    out = fake_ecms(x)
+    if out["error"] is None:
+        out["max_speed_error_mps"] = float(0.01 * x[0] + 0.001 * x[6])
+    return out
+
+
+def test_the_largest_speed_error_is_stored_and_exported(tmp_path):
+    db = tmp_path / "s.db"
+    run_sweep(30, 4, db, ecms_with_speed_error, workers=1, progress=False)
+    stored = load_results(db)
+    err = stored["max_speed_error_mps"]
+    balanced = ~np.isnan(stored["mpg_udds"])
+    np.testing.assert_array_equal(
+        err[balanced], 0.01 * stored["x"][balanced, 0] + 0.001 * stored["x"][balanced, 6]
+    )
+    assert np.all(np.isnan(err[~balanced]))  # a design ECMS could not balance: null
+    for table in (
+        read_csv(export_csv(db, tmp_path / "s.csv.gz")),
+        read_parquet(export_parquet(db, tmp_path / "s.parquet")),
+    ):
+        np.testing.assert_array_equal(table["max_speed_error_mps"], err)
+    assert import_csv(tmp_path / "s.csv.gz", tmp_path / "again.db", 30, 4) == 30
+    np.testing.assert_array_equal(load_results(tmp_path / "again.db")["max_speed_error_mps"], err)
+
+
+def test_a_store_written_before_the_speed_error_resumes_with_nulls(tmp_path):
+    db = tmp_path / "old.db"
+    run_sweep(5, 3, tmp_path / "ref.db", ecms_with_speed_error, workers=1, progress=False)
+    ref = load_results(tmp_path / "ref.db")
+    # The store's layout before the field existed, holding the sweep's first two designs.
+    con = sqlite3.connect(db)
+    cols = ", ".join(f"{n} REAL" for n in NAMES)
+    con.execute("CREATE TABLE sweep (key TEXT PRIMARY KEY, n INTEGER, seed INTEGER)")
+    con.execute("INSERT INTO sweep VALUES ('main', 5, 3)")
+    con.execute(
+        f"CREATE TABLE designs (idx INTEGER PRIMARY KEY, {cols}, feasible INTEGER, "
+        "violations TEXT, mpg_udds REAL, mpg_hwfet REAL, mpg_combined REAL, j_c REAL, "
+        "wall_s REAL, error TEXT)"
+    )
+    for k in (0, 1):
+        con.execute(
+            f"INSERT INTO designs VALUES ({', '.join('?' * 16)})",
+            [k, *ref["x"][k], int(ref["feasible"][k]), json.dumps(ref["violations"][k]),
+             ref["mpg_udds"][k], ref["mpg_hwfet"][k], ref["mpg_combined"][k], ref["j_c"][k],
+             1.0, ref["error"][k]],
+        )  # fmt: skip
+    con.commit()
+    con.close()
+    summary = run_sweep(5, 3, db, ecms_with_speed_error, workers=1, progress=False)
+    assert summary["n_new"] == 3
+    err = load_results(db)["max_speed_error_mps"]
+    assert np.all(np.isnan(err[:2]))  # written before the field: null
+    np.testing.assert_array_equal(err[2:], ref["max_speed_error_mps"][2:])
+    header = export_csv(db, tmp_path / "old.csv").read_text().splitlines()[0]
+    assert header.endswith(",error,max_speed_error_mps")
+
+
+def test_a_shipped_table_without_the_speed_error_reads_it_as_null():
+    shipped = Path(__file__).parents[2] / "docs/results/design/sweep_udds_hwfet_240.csv"
+    table = read_csv(shipped)
+    assert len(table["idx"]) == 240 and np.all(np.isnan(table["max_speed_error_mps"]))
