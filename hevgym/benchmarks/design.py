@@ -8,10 +8,15 @@ designs. ``sweep_throughput_representative`` takes every 40th design of the ship
 1,920-design sweep (seed 1): 48 designs whose mean wall time in that sweep (0.93 s) is the
 whole sweep's (0.88 s), the rate a sizing study sees; 6 of them ECMS cannot balance (12.5 %
 against the sweep's 6.6 %, all of the kind that does not reach the band in 30 passes).
+``sweep_throughput_representative_valid_only`` runs the same sample as a sweep of valid
+designs (``evaluate_design(valid_only=True)``: ECMS only where Table 4.7 holds, as the
+dissertation's study sampled valid designs); it reports all designs per second and the
+valid ones evaluated per second.
 """
 
 from __future__ import annotations
 
+import functools
 import time
 from concurrent.futures import ProcessPoolExecutor
 
@@ -34,16 +39,26 @@ def _representative(workers: int = 2) -> dict[str, float]:
     return _rate(designs, workers)
 
 
-def _rate(designs, workers: int) -> dict[str, float]:
+def _representative_valid_only(workers: int = 2) -> dict[str, float]:
+    """The representative sample as a sweep of valid designs only (``valid_only``): ECMS
+    runs on the designs that meet Table 4.7, the others get their violations and J_c."""
+    from hevgym.design.space import latin_hypercube
+
+    designs = latin_hypercube(REPRESENTATIVE_N, REPRESENTATIVE_SEED)[::REPRESENTATIVE_STRIDE]
+    return _rate(designs, workers, valid_only=True)
+
+
+def _rate(designs, workers: int, valid_only: bool = False) -> dict[str, float]:
     """Designs per second of ``evaluate_design`` over ``designs`` on a process pool."""
     from hevgym.design.evaluator import evaluate_design
 
     n = len(designs)
+    evaluate = functools.partial(evaluate_design, valid_only=valid_only)
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(evaluate_design, designs))
+        results = list(pool.map(evaluate, designs))
     wall = time.perf_counter() - start
-    return {
+    out = {
         "designs": float(n),
         "workers": float(workers),
         "balanced": float(sum(r["mpg_combined"] is not None for r in results)),
@@ -52,6 +67,10 @@ def _rate(designs, workers: int) -> dict[str, float]:
         "target_designs_per_s": 11.0,
         "seed_designs_per_s": 2.0 / 120.0,
     }
+    if valid_only:  # the valid designs are the ones ECMS ran on (an MPG or its error)
+        valid = sum(r["mpg_combined"] is not None or r["error"] is not None for r in results)
+        out.update(valid=float(valid), valid_designs_per_s=valid / wall)
+    return out
 
 
 def _single() -> dict[str, float]:
@@ -68,4 +87,5 @@ BENCHMARKS = [
     ("design.evaluate_one_design_udds_hwfet", _single),
     ("design.sweep_throughput_2_workers", _throughput),
     ("design.sweep_throughput_representative", _representative),
+    ("design.sweep_throughput_representative_valid_only", _representative_valid_only),
 ]

@@ -54,7 +54,9 @@ def _sweep(args: argparse.Namespace) -> int:
     evaluate = (
         evaluate_static
         if args.static
-        else functools.partial(evaluate_design, architecture=args.architecture)
+        else functools.partial(
+            evaluate_design, architecture=args.architecture, valid_only=args.valid_only
+        )
     )
     summary = run_sweep(
         args.n,
@@ -317,6 +319,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--parquet", default=None, help="also export the table as Parquet (needs pyarrow)"
     )
     p.add_argument("--static", action="store_true", help="constraints and J_c only (no ECMS)")
+    p.add_argument(
+        "--valid-only",
+        action="store_true",
+        help="ECMS only for designs that meet Table 4.7 (the others: violations and J_c)",
+    )
     _architecture_argument(p)
     add_json_argument(p)
     p.set_defaults(func=_sweep)

@@ -85,11 +85,15 @@ def evaluate_design(
     highway: str = HIGHWAY,
     reading: str = "consistent",
     architecture: str = "eecvt",
+    valid_only: bool = False,
 ) -> dict[str, Any]:
     """Evaluate one design (Table 4.1 units) with true ECMS; see the module docstring.
 
     ``architecture`` names the powertrain (``"eecvt"`` or a benchmark ``"bp1"``-``"bp4"``,
     :mod:`hevgym.powertrain.architectures`); MG1 takes machine A's sizes, MG2 machine B's.
+    ``valid_only`` runs ECMS only on designs that meet Table 4.7 (the dissertation's study
+    sampled "valid powertrain designs"): a design that breaks a constraint is returned with
+    its violations, J_c and no MPG (``error`` None: it was not evaluated, not failed).
 
     Returns
     -------
@@ -106,6 +110,9 @@ def evaluate_design(
     out = _static(x, vehicle, reading)
     out["architecture"] = architecture
     broken = out["violations"]
+    if valid_only and broken:
+        out["wall_s"] = time.perf_counter() - start
+        return out
     try:
         mpg_u, s_u, err_u = ecms_mpg(vehicle, _cycle(urban), architecture)
         mpg_h, s_h, err_h = ecms_mpg(vehicle, _cycle(highway), architecture, seed_factor=s_u)
