@@ -105,6 +105,13 @@ def _fit(args: argparse.Namespace) -> int:
 
     sources = _sources(args, "fit")
     rows, ok = _load_pooled(sources)
+    balanced = ok
+    if args.valid_only:
+        from hevgym.design.constraints import meets_table_4_7
+
+        ok = ok & meets_table_4_7(rows["violations"])
+        if ok.sum() < 10:
+            raise ConfigError(f"{', '.join(sources)}: only {int(ok.sum())} valid designs")
     x = rows["x"][ok]
     fixed = tuple(int(v) for v in _floats(args.orders, 7, "orders")) if args.orders else None
     sizes = (
@@ -117,11 +124,13 @@ def _fit(args: argparse.Namespace) -> int:
             {
                 "path": str(src),
                 "n_designs": int((rows["source"] == k).sum()),
-                "n_balanced": int((ok & (rows["source"] == k)).sum()),
+                "n_balanced": int((balanced & (rows["source"] == k)).sum()),
+                "n_fitted": int((ok & (rows["source"] == k)).sum()),
             }
             for k, src in enumerate(sources)
         ],
         "n_designs": int(ok.sum()),
+        "valid_only": bool(args.valid_only),
         "seed": args.seed,
         "models": {},
     }
@@ -343,6 +352,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also fit on random subsets of these sizes (e.g. 240,480,960), five folds each",
     )
     p.add_argument("--repeats", type=int, default=1, help="subset draws per learning-curve size")
+    p.add_argument(
+        "--valid-only",
+        action="store_true",
+        help="fit on the designs that meet Table 4.7 only (as the dissertation's surrogate)",
+    )
     add_json_argument(p)
     p.set_defaults(func=_fit)
 

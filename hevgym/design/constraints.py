@@ -92,4 +92,12 @@ def violations(
     return [[name for name in CONSTRAINTS if g[name][i] > 1e-9] for i in range(n)]
 
 
-__all__ = ["CONSTRAINTS", "NAMES", "constraint_values", "violations"]
+def meets_table_4_7(violation_lists) -> np.ndarray:
+    """Whether each design's violations (as stored by a sweep) name none of Table 4.7's
+    constraints: the "valid designs" the dissertation's study sampled. A design that only
+    misses a trace (``trace_following``, checked on the cycles) is valid in this sense."""
+    table = set(CONSTRAINTS)
+    return np.array([not table.intersection(v) for v in violation_lists], dtype=bool)
+
+
+__all__ = ["CONSTRAINTS", "NAMES", "constraint_values", "meets_table_4_7", "violations"]

@@ -47,3 +47,37 @@ def test_design_sweep_valid_only_stores_the_skipped_designs_without_mpg(tmp_path
     valid = np.array([evaluate_static(x)["feasible"] for x in latin_hypercube(12, 3)])
     np.testing.assert_array_equal(~np.isnan(rows["mpg_udds"]), valid)
     assert all(e is None for e in rows["error"])
+
+
+def test_design_fit_valid_only_fits_the_designs_that_meet_table_4_7(tmp_path):
+    import json
+
+    from hevgym.design.constraints import meets_table_4_7
+    from hevgym.design.sweep import run_sweep
+
+    from .test_surrogate_pool import fake_ecms
+
+    db = tmp_path / "a.db"
+    run_sweep(400, 1, db, fake_ecms, workers=1, progress=False)
+    rows = load_results(db)
+    balanced = ~np.isnan(rows["mpg_udds"])
+    valid = meets_table_4_7(rows["violations"])
+    assert 10 <= np.count_nonzero(balanced & valid) < np.count_nonzero(balanced)
+    out = tmp_path / "fit.json"
+    rc = main(["design", "fit", "--db", str(db), "--valid-only", "--orders", "2,0,1,0,1,0,0",
+               "--out", str(tmp_path / "s.json"), "--json", str(out)])  # fmt: skip
+    assert rc == 0
+    data = json.loads(out.read_text())
+    assert data["valid_only"] is True
+    assert data["n_designs"] == np.count_nonzero(balanced & valid)
+    assert data["sources"][0]["n_balanced"] == np.count_nonzero(balanced)
+    assert data["models"]["mpg_udds"]["cv5_residual"] < 1e-8  # the fixture is that polynomial
+
+
+def test_meets_table_4_7_ignores_only_the_trace_check():
+    from hevgym.design.constraints import meets_table_4_7
+
+    got = meets_table_4_7(
+        [[], ["trace_following"], ["a_base_speed"], ["b_voltage", "trace_following"]]
+    )
+    np.testing.assert_array_equal(got, [True, True, False, False])
