@@ -44,6 +44,8 @@ RESULT_FIELDS = (
 # Result fields added since the first stores; a store, CSV or Parquet file without them reads
 # as nulls (the largest speed error behind either trace [m/s], for the trace-following check).
 OPTIONAL_FIELDS = ("max_speed_error_mps",)
+# The result fields stored as numbers (null where a design has none).
+_NUMERIC = ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s")
 
 
 def _connect(db: str | Path) -> sqlite3.Connection:
@@ -91,7 +93,7 @@ def _write(con: sqlite3.Connection, idx: int, x: np.ndarray, result: dict[str, A
     values += [
         int(bool(result.get("feasible", False))),
         json.dumps(list(result.get("violations", []))),
-        *(result.get(k) for k in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s")),
+        *(result.get(k) for k in _NUMERIC),
         result.get("error"),
         *(result.get(k) for k in OPTIONAL_FIELDS),
     ]
@@ -206,7 +208,7 @@ def _table(columns: dict[str, list]) -> dict[str, np.ndarray]:
         "feasible": np.array([bool(int(v)) for v in columns["feasible"]], dtype=bool),
         "violations": _objects([json.loads(v) for v in columns["violations"]]),
     }
-    for name in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s", *OPTIONAL_FIELDS):
+    for name in (*_NUMERIC, *OPTIONAL_FIELDS):
         values = columns.get(name, [None] * len(columns["idx"]))
         out[name] = np.array([np.nan if v is None else v for v in values], dtype=float)
     out["error"] = _objects(columns["error"])
@@ -257,7 +259,7 @@ def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     def num(v: str) -> float | None:
         return None if v == "" else float(v)
 
-    numeric = (*NAMES, "mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s")
+    numeric = (*NAMES, *_NUMERIC)
     numeric += tuple(k for k in OPTIONAL_FIELDS if k in (reader.fieldnames or []))
     columns: dict[str, list] = {k: [num(r[k]) for r in rows] for k in numeric}
     columns["idx"] = [int(r["idx"]) for r in rows]
@@ -278,8 +280,7 @@ def _parquet_schema():
     return pa.schema(
         [("idx", pa.int64()), *((name, pa.float64()) for name in NAMES),
          ("feasible", pa.int64()), ("violations", pa.string()),
-         *((name, pa.float64()) for name in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c",
-                                              "wall_s")),
+         *((name, pa.float64()) for name in _NUMERIC),
          ("error", pa.string()), *((name, pa.float64()) for name in OPTIONAL_FIELDS)]
     )  # fmt: skip
 
@@ -325,22 +326,13 @@ def read_parquet(path: str | Path) -> dict[str, np.ndarray]:
     return _table(columns)
 
 
-def _kind(path: Path) -> str:
-    """What :func:`_read_any` takes ``path`` to be, for an error message."""
+def _reader(path: Path) -> tuple[Callable[[Path], dict[str, np.ndarray]], str]:
+    """The reader of a sweep table by its name, and what it takes the file to be."""
     if path.name.endswith((".csv", ".csv.gz")):
-        return "a sweep table (.csv, .csv.gz)"
+        return read_csv, "a sweep table (.csv, .csv.gz)"
     if path.name.endswith(".parquet"):
-        return "a Parquet sweep table"
-    return "an SQLite sweep database"
-
-
-def _read_any(path: Path) -> dict[str, np.ndarray]:
-    """One sweep table from a CSV, a Parquet file or an SQLite store (by its name)."""
-    if path.name.endswith((".csv", ".csv.gz")):
-        return read_csv(path)
-    if path.name.endswith(".parquet"):
-        return read_parquet(path)
-    return load_results(path)
+        return read_parquet, "a Parquet sweep table"
+    return load_results, "an SQLite sweep database"
 
 
 def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
@@ -365,11 +357,12 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
         path = Path(src)
         if not path.is_file():
             raise ConfigError(f"sweep table {str(path)!r} does not exist")
+        read, kind = _reader(path)
         try:
-            part = _read_any(path)
+            part = read(path)
         except (sqlite3.DatabaseError, OSError, UnicodeDecodeError, csv.Error, ValueError) as exc:
             # (pyarrow's ArrowInvalid, for a file that is not Parquet, is a ValueError.)
-            raise ConfigError(f"sweep table {str(path)!r} is not {_kind(path)}: {exc}") from None
+            raise ConfigError(f"sweep table {str(path)!r} is not {kind}: {exc}") from None
         if len(part["idx"]) == 0:
             # An empty store (a sweep not yet run) is a mistake, not a source that adds nothing.
             raise ConfigError(f"sweep table {str(path)!r} holds no designs")
@@ -427,12 +420,8 @@ def import_csv(path: str | Path, db: str | Path, n: int, seed: int) -> int:
                 result = {
                     "feasible": bool(int(row["feasible"])),
                     "violations": json.loads(row["violations"]),
-                    "mpg_udds": num("mpg_udds"),
-                    "mpg_hwfet": num("mpg_hwfet"),
-                    "mpg_combined": num("mpg_combined"),
-                    "j_c": num("j_c"),
-                    "wall_s": num("wall_s"),
                     "error": row["error"] or None,
+                    **{k: num(k) for k in _NUMERIC},
                     **{k: num(k) for k in OPTIONAL_FIELDS if k in row},
                 }
                 _write(con, idx, designs[idx], result)
