@@ -89,10 +89,10 @@ def _sources(args: argparse.Namespace, command: str) -> list[str]:
 
 def _load_pooled(sources: list[str]) -> tuple[dict[str, np.ndarray], np.ndarray]:
     """One table of every source's designs (each design once) and its balanced rows."""
-    from hevgym.design.sweep import load_table
+    from hevgym.design.sweep import balanced, load_table
 
     rows = load_table(*sources)
-    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
+    ok = balanced(rows)
     if ok.sum() < 10:
         raise ConfigError(
             f"{', '.join(sources)}: only {int(ok.sum())} evaluated designs; sweep more first"
@@ -102,6 +102,7 @@ def _load_pooled(sources: list[str]) -> tuple[dict[str, np.ndarray], np.ndarray]
 
 def _fit(args: argparse.Namespace) -> int:
     from hevgym.design import surrogate as sg
+    from hevgym.design.sweep import source_counts
 
     sources = _sources(args, "fit")
     rows, ok = _load_pooled(sources)
@@ -120,15 +121,7 @@ def _fit(args: argparse.Namespace) -> int:
         else []
     )
     out = {
-        "sources": [
-            {
-                "path": str(src),
-                "n_designs": int((rows["source"] == k).sum()),
-                "n_balanced": int((balanced & (rows["source"] == k)).sum()),
-                "n_fitted": int((ok & (rows["source"] == k)).sum()),
-            }
-            for k, src in enumerate(sources)
-        ],
+        "sources": source_counts(rows, sources, balanced=balanced, fitted=ok),
         "n_designs": int(ok.sum()),
         "valid_only": bool(args.valid_only),
         "seed": args.seed,
@@ -137,14 +130,8 @@ def _fit(args: argparse.Namespace) -> int:
     models = {}
     for key in ("mpg_udds", "mpg_hwfet", "mpg_combined"):
         y = rows[key][ok]
-        if fixed:
-            train, valid = sg.split(len(y), args.seed)
-            model = sg.PolynomialSurrogate.fit(x[train], y[train], fixed)
-            res = sg.residual(model.predict(x[valid]), y[valid])
-        else:
-            model, res, _ = sg.search_orders(x, y, seed=args.seed)
+        model, res, cv = sg.fit_and_validate(x, y, seed=args.seed, orders=fixed)
         models[key] = model
-        cv = sg.cross_validated_residual(x, y, model.orders, seed=args.seed)
         out["models"][key] = {
             "orders": list(model.orders),
             "n_terms": model.n_terms,
@@ -181,11 +168,15 @@ def _fit(args: argparse.Namespace) -> int:
 
 
 def _pareto(args: argparse.Namespace) -> int:
-    from hevgym.design.pareto import objectives, pareto_mask, pareto_study
+    from hevgym.design.pareto import pareto_study
 
     sources = _sources(args, "pareto")
     rows, _ = _load_pooled(sources)
-    out = pareto_study(rows, _floats(args.alpha, name="alpha"), sources)
+    plot = None
+    if args.plots:
+        plot = Path(args.plots)
+        plot = plot if plot.suffix == ".png" else plot / "pareto.png"
+    out = pareto_study(rows, _floats(args.alpha, name="alpha"), sources, figure=plot)
     print(
         f"{len(out['front'])} Pareto-efficient designs of {out['n_feasible']} feasible "
         f"({out['n_balanced']} balanced, {out['n_designs']} designs from {len(sources)} "
@@ -193,14 +184,6 @@ def _pareto(args: argparse.Namespace) -> int:
     )
     for key, c in out["choices"].items():
         print(f"{key}: x={np.round(c['x'], 3).tolist()} mpg {-c['j_f']:.2f} J_c {c['j_c']:.2f}")
-    if args.plots:
-        from hevgym.design.plots import pareto_figure
-
-        plot = Path(args.plots)
-        plot = plot if plot.suffix == ".png" else plot / "pareto.png"
-        _, j_f, j_c = objectives(rows)
-        pareto_figure(j_f, j_c, pareto_mask(np.column_stack([j_f, j_c])), plot)
-        out["plot"] = str(plot)
     write_json(args.json, out)
     return 0
 
@@ -293,6 +276,18 @@ def _infill(args: argparse.Namespace) -> int:
     return 0
 
 
+def _source_arguments(parser: argparse.ArgumentParser) -> None:
+    """The sweeps a command pools: stores and exported tables, each repeatable."""
+    parser.add_argument(
+        "--db", action="append", help="sweep database (repeat to pool several sweeps)"
+    )
+    parser.add_argument(
+        "--csv",
+        action="append",
+        help="exported sweep table, .csv, .csv.gz or .parquet (repeatable)",
+    )
+
+
 def _architecture_argument(parser: argparse.ArgumentParser) -> None:
     from hevgym.powertrain.architectures import available_architectures
 
@@ -338,10 +333,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_sweep)
 
     p = dsub.add_parser("fit", help="fit the polynomial surrogate (Eq. 4.27-4.34)")
-    p.add_argument("--db", action="append", help="sweep database (repeat to pool several sweeps)")
-    p.add_argument(
-        "--csv", action="append", help="exported sweep table, .csv or .csv.gz (repeatable)"
-    )
+    _source_arguments(p)
     p.add_argument("--out", default="surrogate.json")
     p.add_argument("--orders", default=None, help="r_1..r_7; default: search")
     p.add_argument("--seed", type=int, default=0, help="seed of the split, folds and subsets")
@@ -361,10 +353,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_fit)
 
     p = dsub.add_parser("pareto", help="non-dominated designs in (J_f, J_c) (Fig. 4.3)")
-    p.add_argument("--db", action="append", help="sweep database (repeat to pool several sweeps)")
-    p.add_argument(
-        "--csv", action="append", help="exported sweep table, .csv or .csv.gz (repeatable)"
-    )
+    _source_arguments(p)
     p.add_argument("--alpha", default="1,2")
     p.add_argument(
         "--plots", default=None, help="directory for pareto.png, or the figure's .png path"
@@ -394,8 +383,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--csv",
         action="append",
-        help="exported sweep table (.csv, .csv.gz) pooled with --db's designs, read only "
-        "(repeatable)",
+        help="exported sweep table (.csv, .csv.gz, .parquet) pooled with --db's designs, "
+        "read only (repeatable)",
     )
     p.add_argument("--alpha", default="1,2")
     p.add_argument("--tol", type=float, default=0.03, help="accepted relative MPG error")

@@ -54,6 +54,7 @@ from hevgym.design import surrogate as sg
 from hevgym.design.costs import combined_mpg, component_cost, deviation_penalty
 from hevgym.design.optimize import optimise
 from hevgym.design.space import NAMES, from_unit, to_unit
+from hevgym.design.sweep import balanced
 from hevgym.errors import ConfigError
 
 # Trust-region management (Conn, Gould and Toint, Trust-Region Methods, 2000, Ch. 6).
@@ -109,9 +110,9 @@ def _connect(db: str | Path) -> sqlite3.Connection:
 
 def _samples(db: str | Path, sources: Sequence[str | Path]) -> dict[str, np.ndarray]:
     """The designs of ``db`` and ``sources``, each once (``sweep.load_table``)."""
-    from hevgym.design.sweep import load_table
+    from hevgym.design.sweep import load_results, load_table, table_reader
 
-    if Path(db).name.endswith((".csv", ".csv.gz")):
+    if table_reader(Path(db))[0] is not load_results:
         raise ConfigError(
             f"db={str(db)!r}: the infill writes its plans to an SQLite database; "
             "give tables with sources (--csv)"
@@ -195,7 +196,7 @@ def run_infill(
     on_design
         Called with ``(iteration, k)`` after each design is stored (to test interruption).
     sources
-        Further sweeps (SQLite stores or ``.csv``/``.csv.gz`` tables), read only: their
+        Further sweeps (SQLite stores or ``.csv``/``.csv.gz``/``.parquet`` tables), read only: their
         designs are pooled with ``db``'s as the samples and the sweep's designs the centre
         starts from; a design given twice counts once.
 
@@ -222,7 +223,7 @@ def run_infill(
     alpha = float(settings.alpha)
     names = [str(src) for src in (db, *sources)]
     rows = _samples(db, sources)
-    ok = np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
+    ok = balanced(rows)
     x0, yu0, yh0 = rows["x"][ok], rows["mpg_udds"][ok], rows["mpg_hwfet"][ok]
     if len(x0) < 10:
         raise ConfigError(f"{', '.join(names)}: only {len(x0)} evaluated designs; sweep more first")

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from hevgym.design.sweep import balanced as balanced_rows
+from hevgym.design.sweep import source_counts
 from hevgym.errors import ConfigError
 
 
@@ -58,7 +61,7 @@ def objectives(table: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np
     ConfigError
         If there is none.
     """
-    balanced = np.isfinite(table["mpg_udds"]) & np.isfinite(table["mpg_hwfet"])
+    balanced = balanced_rows(table)
     rows = np.flatnonzero(balanced & table["feasible"])
     if rows.size == 0:
         raise ConfigError(
@@ -71,6 +74,7 @@ def pareto_study(
     table: dict[str, np.ndarray],
     alphas: list[float] | tuple[float, ...],
     sources: list[str] | tuple[str, ...] | None = None,
+    figure: str | Path | None = None,
 ) -> dict[str, Any]:
     """The front in (J_f, J_c) and the weighted-sum choices of a (pooled) sweep table.
 
@@ -84,6 +88,8 @@ def pareto_study(
     sources
         Names of the table's sources, in the order of its ``source`` column, for the
         per-source counts and to say where each front design comes from.
+    figure
+        Where to draw Fig. 4.3 (:func:`hevgym.design.plots.pareto_figure`), if given.
 
     Returns
     -------
@@ -91,7 +97,8 @@ def pareto_study(
         ``front`` (the non-dominated feasible designs, by increasing J_c: ``x``, ``j_f``,
         ``j_c``, both MPGs, ``source`` and ``idx``), ``choices`` (one per alpha, keyed
         ``"alpha=<alpha>"``, the same fields and ``j``), the counts ``n_designs``,
-        ``n_balanced`` and ``n_feasible``, and ``sources`` (the same counts per source).
+        ``n_balanced`` and ``n_feasible``, ``sources`` (the same counts per source) and
+        ``plot`` (the figure's path, with ``figure``).
         Only the designs of :func:`objectives` enter the front and the choices.
 
     Raises
@@ -103,7 +110,7 @@ def pareto_study(
     if bad:
         raise ConfigError(f"alpha={bad[0]!r} must be >= 0 (the weight of J_c, Eq. 4.3)")
     rows, j_f, j_c = objectives(table)
-    balanced = np.isfinite(table["mpg_udds"]) & np.isfinite(table["mpg_hwfet"])
+    balanced = balanced_rows(table)
     ok = np.zeros_like(balanced)
     ok[rows] = True
     names = list(sources) if sources is not None else None
@@ -135,14 +142,10 @@ def pareto_study(
         "n_feasible": int(ok.sum()),
     }
     if names:
-        src = table["source"]
-        out["sources"] = [
-            {
-                "path": name,
-                "n_designs": int((src == k).sum()),
-                "n_balanced": int((balanced & (src == k)).sum()),
-                "n_feasible": int((ok & (src == k)).sum()),
-            }
-            for k, name in enumerate(names)
-        ]
+        out["sources"] = source_counts(table, names, balanced=balanced, feasible=ok)
+    if figure is not None:
+        from hevgym.design.plots import pareto_figure
+
+        pareto_figure(j_f, j_c, mask, figure)
+        out["plot"] = str(figure)
     return out

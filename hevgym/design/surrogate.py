@@ -154,6 +154,32 @@ def search_orders(
     return PolynomialSurrogate.fit(x[train], y[train], best), best_score, history
 
 
+def fit_and_validate(
+    x: np.ndarray,
+    y: np.ndarray,
+    seed: int = 0,
+    orders: tuple[int, ...] | None = None,
+    folds: int = 5,
+) -> tuple[PolynomialSurrogate, float, float]:
+    """What ``hevgym design fit`` does with samples: the order search on the seeded 80/20
+    split (or a fit of the fixed ``orders`` on its training part), then the residual pooled
+    over ``folds`` folds with the orders found.
+
+    Returns
+    -------
+    model, validation_residual, cv_residual
+        The fit on the training split, Eq. 4.34 on the split's validation part, and on the
+        folds (:func:`cross_validated_residual`).
+    """
+    if orders is None:
+        model, res, _ = search_orders(x, y, seed=seed)
+    else:
+        train, valid = split(len(y), seed)
+        model = PolynomialSurrogate.fit(x[train], y[train], orders)
+        res = residual(model.predict(x[valid]), y[valid])
+    return model, res, cross_validated_residual(x, y, model.orders, folds=folds, seed=seed)
+
+
 def learning_curve(
     x: np.ndarray,
     y: np.ndarray,
@@ -196,14 +222,7 @@ def learning_curve(
         perm = np.random.default_rng(s).permutation(pool)
         for n in sorted(int(v) for v in sizes):
             sub = perm[:n]
-            xs, ys = x[sub], y[sub]
-            if orders is None:
-                model, res, _ = search_orders(xs, ys, seed=s)
-            else:
-                train, valid = split(n, s)
-                model = PolynomialSurrogate.fit(xs[train], ys[train], orders)
-                res = residual(model.predict(xs[valid]), ys[valid])
-            cv = cross_validated_residual(xs, ys, model.orders, folds=folds, seed=s)
+            model, res, cv = fit_and_validate(x[sub], y[sub], s, orders, folds)
             rows.append(
                 {
                     "n": n,

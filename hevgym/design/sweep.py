@@ -326,13 +326,31 @@ def read_parquet(path: str | Path) -> dict[str, np.ndarray]:
     return _table(columns)
 
 
-def _reader(path: Path) -> tuple[Callable[[Path], dict[str, np.ndarray]], str]:
+def table_reader(path: Path) -> tuple[Callable[[Path], dict[str, np.ndarray]], str]:
     """The reader of a sweep table by its name, and what it takes the file to be."""
     if path.name.endswith((".csv", ".csv.gz")):
         return read_csv, "a sweep table (.csv, .csv.gz)"
     if path.name.endswith(".parquet"):
         return read_parquet, "a Parquet sweep table"
     return load_results, "an SQLite sweep database"
+
+
+def balanced(table: dict[str, np.ndarray]) -> np.ndarray:
+    """The rows of a sweep table that ECMS balanced on both cycles (both MPGs known)."""
+    return np.isfinite(table["mpg_udds"]) & np.isfinite(table["mpg_hwfet"])
+
+
+def source_counts(
+    table: dict[str, np.ndarray], names: list[str] | tuple[str, ...], **masks: np.ndarray
+) -> list[dict[str, Any]]:
+    """Per source of a pooled table (its ``source`` column, in the order of ``names``): the
+    ``path``, ``n_designs`` and, for each mask given, ``n_<name>`` (its rows there)."""
+    src = table["source"]
+    return [
+        {"path": str(name), "n_designs": int((src == k).sum())}
+        | {f"n_{key}": int((mask & (src == k)).sum()) for key, mask in masks.items()}
+        for k, name in enumerate(names)
+    ]
 
 
 def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
@@ -357,7 +375,7 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
         path = Path(src)
         if not path.is_file():
             raise ConfigError(f"sweep table {str(path)!r} does not exist")
-        read, kind = _reader(path)
+        read, kind = table_reader(path)
         try:
             part = read(path)
         except (sqlite3.DatabaseError, OSError, UnicodeDecodeError, csv.Error, ValueError) as exc:
