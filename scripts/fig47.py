@@ -35,7 +35,7 @@ from hevgym.design.fig47 import (
 )
 from hevgym.design.fig47_report import figure, front_summary, front_table, markdown_table
 from hevgym.design.optimize import optimise
-from hevgym.design.sweep import load_results, run_sweep
+from hevgym.design.sweep import balanced, load_results, run_sweep
 from hevgym.errors import ConfigError
 
 
@@ -58,7 +58,7 @@ def _text(sizes: dict[str, int]) -> str:
 
 def _sweep_rows(db: Path) -> tuple[np.ndarray, list[dict], int, int]:
     rows = load_results(db)
-    ok = rows["feasible"] & np.isfinite(rows["mpg_udds"]) & np.isfinite(rows["mpg_hwfet"])
+    ok = rows["feasible"] & balanced(rows)
     n_ecms = int(sum(not str(e or "").startswith("not run") for e in rows["error"]))
     n_timeout = int(sum(str(e or "").startswith("timeout") for e in rows["error"]))
     results = [

@@ -32,20 +32,20 @@ def _throughput(n: int = N_DESIGNS, workers: int = 2) -> dict[str, float]:
     return _rate(latin_hypercube(SWEEP_N, SWEEP_SEED)[:n], workers)
 
 
-def _representative(workers: int = 2) -> dict[str, float]:
+def _representative_designs():
     from hevgym.design.space import latin_hypercube
 
-    designs = latin_hypercube(REPRESENTATIVE_N, REPRESENTATIVE_SEED)[::REPRESENTATIVE_STRIDE]
-    return _rate(designs, workers)
+    return latin_hypercube(REPRESENTATIVE_N, REPRESENTATIVE_SEED)[::REPRESENTATIVE_STRIDE]
+
+
+def _representative(workers: int = 2) -> dict[str, float]:
+    return _rate(_representative_designs(), workers)
 
 
 def _representative_valid_only(workers: int = 2) -> dict[str, float]:
     """The representative sample as a sweep of valid designs only (``valid_only``): ECMS
     runs on the designs that meet Table 4.7, the others get their violations and J_c."""
-    from hevgym.design.space import latin_hypercube
-
-    designs = latin_hypercube(REPRESENTATIVE_N, REPRESENTATIVE_SEED)[::REPRESENTATIVE_STRIDE]
-    return _rate(designs, workers, valid_only=True)
+    return _rate(_representative_designs(), workers, valid_only=True)
 
 
 def _rate(designs, workers: int, valid_only: bool = False) -> dict[str, float]:
