@@ -393,6 +393,10 @@ class VehicleParams:
     accessory_power_w: float = 0.0
     soc_initial: float = 0.55
     notes: str = ""
+    #: Book the mean loss of cancelling the engine's torque ripple in the quasi-static EECVT
+    #: (A reacts it, B cancels it: Section 3.4.4; :mod:`hevgym.powertrain.ripple_mean`).
+    #: Off, the dissertation's quasi-static model; the dynamic fidelity models the ripple.
+    ripple_cancellation_loss: bool = False
 
     def __post_init__(self) -> None:
         check_range("accessory_power_w", self.accessory_power_w, 0.0, 2e4)

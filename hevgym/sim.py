@@ -189,6 +189,7 @@ class Trajectory:
         """
         base: dict[str, Any] = {
             "vehicle": self.vehicle.name,
+            "ripple_cancellation_loss": self.vehicle.ripple_cancellation_loss,
             "cycle": self.cycle.name,
             "controller": self.controller,
             "fidelity": self.fidelity,

@@ -29,6 +29,11 @@ def run(args: argparse.Namespace) -> int:
     from hevgym import sim
 
     cycle = _cycle(args)
+    vehicle = args.vehicle
+    if args.ripple_loss:
+        from hevgym.params import load_vehicle
+
+        vehicle = load_vehicle(vehicle).replace(ripple_cancellation_loss=True)
     kwargs = {
         "controller": args.controller,
         "fidelity": args.fidelity,
@@ -39,11 +44,11 @@ def run(args: argparse.Namespace) -> int:
     }
     if args.shortfall != "catch-up":
         kwargs["shortfall"] = args.shortfall
-    traj = sim.simulate(args.vehicle, cycle, repeat=args.repeat, **kwargs)
+    traj = sim.simulate(vehicle, cycle, repeat=args.repeat, **kwargs)
     summary = traj.summary()
     if args.conventional:
         conv = sim.conventional_mpg(
-            args.vehicle, cycle, repeats=args.conventional_repeats, **kwargs
+            vehicle, cycle, repeats=args.conventional_repeats, **kwargs
         )
         summary["mpg_conventional"] = conv["mpg_conventional"]
         summary["conventional"] = conv
@@ -111,6 +116,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also the charge-balanced MPG over consecutive cycles",
     )
     parser.add_argument("--conventional-repeats", type=int, default=6, metavar="K")
+    parser.add_argument(
+        "--ripple-loss",
+        action="store_true",
+        help="quasi-static: book the mean loss of cancelling the engine's torque ripple",
+    )
     parser.add_argument("--plots", default=None, metavar="DIR", help="write the figures here")
     add_json_argument(parser)
     parser.set_defaults(func=run)

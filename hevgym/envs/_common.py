@@ -621,7 +621,7 @@ def flag_names(flags: int) -> list[str]:
     names = _FLAG_NAMES_CACHE.get(flags)
     if names is None:
         names = tuple(name for bit, name in FLAG_ITEMS if flags & bit)
-        if len(_FLAG_NAMES_CACHE) < 4096:  # bounded: flags have 11 bits
+        if len(_FLAG_NAMES_CACHE) < 4096:  # bounded: flags have 12 bits
             _FLAG_NAMES_CACHE[flags] = names
     return list(names)
 

@@ -604,7 +604,9 @@ class DynamicStepper:
         ctl = v.controller
         lm = LinearModel(v, cfg)
         tor = lm.tor
-        pt = EECVT(v)
+        # The quasi-static step only limits engine commands here; this model carries the
+        # ripple itself, so the quasi-static booking of its mean loss stays off.
+        pt = EECVT(v.replace(ripple_cancellation_loss=False))
         h = cfg.dt_mech_s
         dtc = cfg.dt_control_s
         n_sub = round(dtc / h)

@@ -43,6 +43,7 @@ from hevgym.physics import battery as battery_model
 from hevgym.physics import engine as engine_model
 from hevgym.physics import machine as machine_model
 from hevgym.physics import road as road_model
+from hevgym.powertrain import ripple_mean
 
 ArrayLike = np.typing.ArrayLike
 
@@ -58,6 +59,9 @@ SOC_WINDOW = 128  # the SOC window limited the battery current
 ENGINE_DERATED = 256  # engine torque reduced because the battery could not absorb it
 SHORTFALL = 512  # the vehicle could not follow the trace this step
 FRICTION_BRAKE = 1024  # friction brakes active (informational)
+# The ripple's peak bus power exceeds what the pack can deliver (vehicles that book the
+# ripple's cancellation loss only): the battery's share of that loss is not booked.
+RIPPLE_BEYOND_PACK = 2048
 
 # Most passes of the shortfall resolution (each re-applies the limits at the achieved speed;
 # it usually settles in one or two, a launch against a full battery in about twenty).
@@ -83,6 +87,7 @@ FLAG_NAMES = {
     ENGINE_DERATED: "engine_derated",
     SHORTFALL: "shortfall",
     FRICTION_BRAKE: "friction_brake",
+    RIPPLE_BEYOND_PACK: "ripple_beyond_pack",
 }
 
 
@@ -513,6 +518,7 @@ class EECVT:
         engine_speed_rad_s: ArrayLike,
         engine_torque_nm: ArrayLike,
         dt_s: ArrayLike,
+        _ripple_load_w=None,
     ) -> StepResult:
         """Apply an engine command for one step and resolve every component.
 
@@ -528,6 +534,12 @@ class EECVT:
             Engine operating point when on; clipped to the engine's envelope (flagged).
         dt_s
             Step length [s].
+
+        A vehicle with ``ripple_cancellation_loss`` books the mean loss of cancelling the
+        engine's torque ripple (:mod:`hevgym.powertrain.ripple_mean`): the step is resolved
+        once, and again with the battery's window narrowed by the ripple's mean extra bus
+        power found there (``_ripple_load_w``), so the mean terminal power with that loss
+        keeps to the window up to the change of the loss between the two resolutions.
         """
         v = self.vehicle
         eng = v.engine
@@ -560,6 +572,9 @@ class EECVT:
         # pack's table values at this SOC serve the window and the battery's response.
         pack = battery_model.pack_values(v.battery, soc)
         p_dis_max, p_chg_max, window_flags = self.battery_window(soc, dt, pack)
+        if _ripple_load_w is not None:  # the ripple's mean loss is drawn from the window
+            p_dis_max = p_dis_max - _ripple_load_w[0]
+            p_chg_max = p_chg_max + _ripple_load_w[1]
 
         w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea, p_eb = self._resolve(
             d, w_e, t_e_env, p_dis_max, p_chg_max
@@ -598,6 +613,20 @@ class EECVT:
             p_eb = machine_model.electrical_power_w(v.machine_b, t_b, w_d)
         p_bus = p_ea + p_eb + v.accessory_power_w
         batt = battery_model.solve(v.battery, soc, p_bus, pack)
+        if v.ripple_cancellation_loss and not engine_off:
+            p_bus_plain = p_bus
+            p_ea, p_eb, p_bus, batt, beyond = self._with_ripple_loss(
+                d, on, t_e, w_a, t_b, w_d, soc, pack, p_ea, p_eb, p_bus, batt
+            )
+            if _ripple_load_w is None:  # resolve again inside the narrowed window
+                return self.step(
+                    demand, soc, engine_on, engine_speed_rad_s, engine_torque_nm, dt_s,
+                    _ripple_load_w=self._ripple_load(on, pack, p_bus_plain, p_bus, batt),
+                )  # fmt: skip
+            if np.ndim(flags):
+                flags = flags | np.where(beyond, RIPPLE_BEYOND_PACK, 0)
+            elif beyond:
+                flags = np.array(int(flags) | RIPPLE_BEYOND_PACK, dtype=np.int64)
         if engine_off:  # an engine that is off burns nothing (fuel_rate_kg_s is 0 there)
             fuel_rate = 0.0
         else:  # the envelope's WOT torque at w_e is the map's (see fuel_rate_kg_s)
@@ -625,6 +654,63 @@ class EECVT:
         return StepResult._make(fields)
 
     # --- internals --------------------------------------------------------------------------
+
+    @staticmethod
+    def _ripple_load(on, pack, p_bus_plain, p_bus, batt):
+        """How far the ripple's mean loss narrows the battery window: (discharge, charge) [W].
+
+        The window's limits are currents (BMS, SOC window) turned into terminal powers. The
+        mean current with the ripple exceeds the current of the mean terminal power (Eq.
+        3.26 is convex in P: by R var(I)), so on the discharge side the window narrows by
+        the power whose current the mean current is, on the charge side by the mean power
+        itself (the mean current then keeps to the charge limits as well). Zero where the
+        engine does not fire.
+        """
+        i_m = batt.current_a
+        r_m = ops.where(i_m >= 0.0, pack.discharge_resistance_ohm, pack.charge_resistance_ohm)
+        p_equiv = pack.ocv_v * i_m - r_m * (i_m * i_m)
+        return (
+            ops.where(on, ops.maximum(p_equiv - p_bus_plain, 0.0), 0.0),
+            ops.where(on, ops.maximum(p_bus - p_bus_plain, 0.0), 0.0),
+        )
+
+    def _with_ripple_loss(self, d, on, t_e, w_a, t_b, w_d, soc, pack, p_ea, p_eb, p_bus, batt):
+        """The step's bus powers, battery response and where the ripple is beyond the pack.
+
+        :func:`hevgym.powertrain.ripple_mean.period_mean` where the engine fires; the
+        values without the ripple elsewhere (bit for bit). B carries the ripple unless the
+        vehicle stands still over the step (the brakes hold the shaft then).
+        """
+        moving = (d.speed_start_mps != 0.0) | (d.speed_end_mps != 0.0)
+        a_m, b_m, batt_m = ripple_mean.period_mean(
+            self.vehicle, on, moving, t_e, -t_e, w_a, t_b, w_d, soc, pack
+        )
+        aux = self.vehicle.accessory_power_w
+        bus_m = a_m + b_m + aux
+        # Beyond the pack's maximum power at some crank angle the battery cannot follow the
+        # ripple: it is solved at the mean bus power there (flagged by the caller).
+        beyond = batt_m.infeasible
+        if np.any(beyond):
+            at_mean = battery_model.solve(self.vehicle.battery, soc, bus_m, pack)
+            batt_m = battery_model.BatteryState(
+                *(np.where(beyond, x, m) for x, m in zip(at_mean, batt_m, strict=True))
+            )
+        if not np.ndim(on):  # one value whose engine fires
+            return (
+                float(a_m),
+                float(b_m),
+                float(bus_m),
+                battery_model.BatteryState(*(x[()] for x in batt_m)),
+                bool(beyond),
+            )
+        sel = np.asarray(on)
+        a_out = np.where(sel, a_m, p_ea)
+        b_out = np.where(sel, b_m, p_eb)
+        bus = np.where(sel, bus_m, p_bus)
+        batt_out = battery_model.BatteryState(
+            *(np.where(sel, m, x) for m, x in zip(batt_m, batt, strict=True))
+        )
+        return a_out, b_out, bus, batt_out, sel & beyond
 
     def _resolve(self, d: Demand, w_e, t_e, p_dis_max, p_chg_max):
         """Machine A's cap and machine B's torque for a demand (speeds follow from it).

@@ -188,6 +188,11 @@ class FailedPowertrain:
 
     def __init__(self, vehicle: VehicleParams, failed) -> None:
         self.config = configuration(failed)
+        if vehicle.ripple_cancellation_loss:
+            raise ConfigError(
+                "ripple_cancellation_loss=True is booked by the intact EECVT's step only; "
+                "the failure modes (Table 3.5) model no ripple: set it to false"
+            )
         if not self.config.propelled or self.config.strategy is None:
             raise ConfigError(f"failures {failed!r}: {self.config.description}")
         self.vehicle = vehicle

@@ -282,12 +282,13 @@ def test_single_env_observation_equals_the_batch_one_bit_for_bit():
 def test_flag_names_decodes_every_bit_into_a_new_list():
     from hevgym.powertrain.eecvt import FLAG_NAMES, decode_flags
 
-    for flags in (0, 1, 1024, 2047, 0b10100101):
+    every = sum(FLAG_NAMES)
+    for flags in (0, 1, 1024, every, 0b10100101):
         names = C.flag_names(flags)
         assert names == decode_flags(flags)
         names.append("x")  # the caller's list: the next call is not affected
         assert C.flag_names(flags) == decode_flags(flags)
-    assert set(C.flag_names(2047)) == set(FLAG_NAMES.values())
+    assert set(C.flag_names(every)) == set(FLAG_NAMES.values())
 
 
 def test_info_keys_follow_info_index():

@@ -154,3 +154,4 @@ accessory_power_w: 0.0
 soc_initial: 0.6
 notes: "Table 5.5. Machine torques printed in N read as N\xB7m. Engine: 2.6 L, 350 hp (Section 5.2.1);\
   \ secondary machine and cell parameters from hevgym.physics.scaling."
+ripple_cancellation_loss: false

@@ -155,3 +155,4 @@ soc_initial: 0.55
 notes: "Table 4.5 body (frame mass m_f; machine and battery masses added, Eq. 4.10). Rolling resistance\
   \ printed 0.0015 read as 0.015. Design: midpoints of Table 4.6 (P_Ar=60 kW, T_Ar=275 N\xB7m, P_Br=60\
   \ kW, T_Br=275 N\xB7m, r_f=3.5, V_b=250 V, C_b=17.5 Ah), secondary parameters from hevgym.physics.scaling."
+ripple_cancellation_loss: false

@@ -155,3 +155,4 @@ soc_initial: 0.55
 notes: Table 3.6 body, driver and thresholds; Table 3.2 machine electrics. Driver integral gain printed
   '1/601/m' read as 1/60 m^-1. Engine, cells, machine ratings, damping and core-loss resistance are documented
   choices.
+ripple_cancellation_loss: false
