@@ -93,6 +93,29 @@ def test_ripple_cancelled_and_ledger_closes(driving_run):
     assert np.sqrt(np.mean((qs.steps["soc"] - r.steps["soc"]) ** 2)) < 0.005
 
 
+def test_quasi_static_ripple_loss_books_what_the_dynamic_model_loses(driving_run):
+    """``ripple_cancellation_loss`` reproduces the dynamic model's ripple-current losses.
+
+    Same schedule, after the engine's start (step 0 cranks it): the quasi-static model
+    without the ripple misses 16 kJ of A and B losses over 29 s of charging; the one that
+    books its mean misses about 1 % of that.
+    """
+    cyc, qs, r = driving_run
+    qsr = quasi_static_run(VEH.replace(ripple_cancellation_loss=True), cyc, 0.44)
+    assert np.array_equal(qsr.schedule.engine_torque_nm, qs.schedule.engine_torque_nm)
+
+    def losses(steps):
+        return float(
+            np.sum((steps["energy_machine_a_loss_j"] + steps["energy_machine_b_loss_j"])[1:])
+        )
+
+    missed = losses(r.steps) - losses(qs.steps)
+    assert missed > 10e3
+    assert abs(losses(r.steps) - losses(qsr.steps)) < 0.03 * missed
+    soc_rms = np.sqrt(np.mean((qsr.steps["soc"] - r.steps["soc"]) ** 2))
+    assert soc_rms < np.sqrt(np.mean((qs.steps["soc"] - r.steps["soc"]) ** 2))
+
+
 def test_without_cancellation_ripple_reaches_output():
     cyc = DriveCycle("park", np.arange(3.0), np.zeros(3))
     sched = Schedule(np.ones(2, bool), np.full(2, LINE.best_speed_rad_s), np.full(2, 100.0))
