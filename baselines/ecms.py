@@ -686,8 +686,14 @@ def run_ecms(
 
 def _reusable(powertrain, reuse_steps: bool) -> bool:
     """Whether :class:`_Candidates` applies: its argument is about :meth:`EECVT.step`
-    itself, so other powertrains (the power splits) step every sweep afresh."""
-    return bool(reuse_steps) and type(powertrain) is EECVT
+    itself, so other powertrains (the power splits) step every sweep afresh, and so does a
+    vehicle that books the ripple's cancellation loss (its battery responds to the ripple's
+    bus power over a firing period, not to the mean bus power that is reused)."""
+    return (
+        bool(reuse_steps)
+        and type(powertrain) is EECVT
+        and not powertrain.vehicle.ripple_cancellation_loss
+    )
 
 
 def _run_relaxation(powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, cands):

@@ -116,6 +116,12 @@ class PowerSplit:
         )
         if not isinstance(arch, planetary.Architecture):
             raise ConfigError(f"architecture={architecture!r} must be a name or Architecture")
+        if vehicle.ripple_cancellation_loss:
+            raise ConfigError(
+                "ripple_cancellation_loss=True is booked by the EECVT only (its A reacts and "
+                f"its B cancels the ripple); the power split {arch.name} has no such "
+                "mechanism: set it to false"
+            )
         self.architecture = arch
         self.name = arch.name
         base = EECVT(vehicle)

@@ -143,3 +143,19 @@ def test_simulate_books_it_and_the_failure_modes_refuse_it(cycle_part, tmp_path)
     data = json.loads(path.read_text())
     assert data["ripple_cancellation_loss"] is True
     assert data["fuel_g"] == pytest.approx(booked["fuel_g"], rel=1e-12)
+
+
+def test_ecms_steps_afresh_and_power_splits_refuse_it(cycle_part):
+    """ECMS's reuse of reference steps assumes the battery responds to the mean bus power."""
+    from baselines.ecms import run_ecms
+    from hevgym.powertrain.architectures import make_powertrain
+
+    cyc = cycle_part("udds", 0, 120)
+    pt = EECVT(VEH_R)
+    factors = np.array([2.8, 3.1])
+    seq = run_ecms(pt, cyc, equivalence=factors, method="sequential")
+    rel = run_ecms(pt, cyc, equivalence=factors, method="relaxation")
+    np.testing.assert_array_equal(rel.actions, seq.actions)
+    np.testing.assert_allclose(rel.soc, seq.soc, rtol=0, atol=1e-12)
+    with pytest.raises(ConfigError, match="ripple_cancellation_loss"):
+        make_powertrain(VEH_R, "bp1")
