@@ -64,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _print(s: dict) -> None:
-    head = f"{s['vehicle']} on {s['cycle']} ({s['mode']}, {s['fidelity']})"
+    head = f"{s['vehicle']} on {s['cycle']} ({s['mode']}, {s['fidelity']}"
+    head += ", ripple's loss booked)" if s.get("ripple_cancellation_loss") else ")"
     if s["failures"]:
         head += f", failed: {','.join(s['failures'])}"
     print(head)
