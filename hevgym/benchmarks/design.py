@@ -48,22 +48,38 @@ def _representative_valid_only(workers: int = 2) -> dict[str, float]:
     return _rate(_representative_designs(), workers, valid_only=True)
 
 
-def _rate(designs, workers: int, valid_only: bool = False) -> dict[str, float]:
-    """Designs per second of ``evaluate_design`` over ``designs`` on a process pool."""
+def _timed_evaluation(x, valid_only: bool) -> tuple[dict, float]:
+    """``evaluate_design(x)`` and the CPU time of the worker process it took [s]."""
     from hevgym.design.evaluator import evaluate_design
 
+    cpu0 = time.process_time()
+    result = evaluate_design(x, valid_only=valid_only)
+    return result, time.process_time() - cpu0
+
+
+def _rate(designs, workers: int, valid_only: bool = False) -> dict[str, float]:
+    """Designs per second of ``evaluate_design`` over ``designs`` on a process pool.
+
+    ``designs_per_cpu_s_times_workers`` is the rate the workers' CPU time implies with each
+    worker on a core of its own: on a shared machine the wall-clock rate also counts the
+    time other processes take the cores, the CPU time does not.
+    """
     n = len(designs)
-    evaluate = functools.partial(evaluate_design, valid_only=valid_only)
+    evaluate = functools.partial(_timed_evaluation, valid_only=valid_only)
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        results = list(pool.map(evaluate, designs))
+        pairs = list(pool.map(evaluate, designs))
     wall = time.perf_counter() - start
+    results = [r for r, _ in pairs]
+    cpu = sum(c for _, c in pairs)
     out = {
         "designs": float(n),
         "workers": float(workers),
         "balanced": float(sum(r["mpg_combined"] is not None for r in results)),
         "wall_s": wall,
         "designs_per_s": n / wall,
+        "worker_cpu_s": cpu,
+        "designs_per_cpu_s_times_workers": workers * n / cpu,
         "target_designs_per_s": 11.0,
         "seed_designs_per_s": 2.0 / 120.0,
     }
