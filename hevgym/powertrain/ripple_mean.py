@@ -36,6 +36,8 @@ from hevgym.physics import battery as battery_model
 from hevgym.physics import engine as engine_model
 from hevgym.physics import machine as machine_model
 
+ArrayLike = np.typing.ArrayLike
+
 # Crank angles per firing period. The ripple has the firing order and its double, so the
 # quadratic losses are trigonometric polynomials of degree 4 in the firing phase, averaged
 # exactly by 5 or more even samples; the penalty's |.| and the battery's square root are
@@ -54,7 +56,7 @@ def _unit_ripple(engine: EngineParams, n_phases: int) -> np.ndarray:
     return unit
 
 
-def ripple_rms_nm(engine: EngineParams, engine_torque_nm) -> np.ndarray:
+def ripple_rms_nm(engine: EngineParams, engine_torque_nm: ArrayLike) -> np.ndarray:
     """RMS of the engine's torque ripple at a mean torque [N·m] (Section 3.2.4).
 
     ``(|T_E| + T_0) sqrt(f_1^2 + f_2^2) / sqrt(2)`` with the two harmonics' fractions f_k.
@@ -66,17 +68,17 @@ def ripple_rms_nm(engine: EngineParams, engine_torque_nm) -> np.ndarray:
 
 def period_mean(
     vehicle: VehicleParams,
-    ripple_on,
-    b_carries,
-    engine_torque_nm,
-    a_torque_nm,
-    a_speed_rad_s,
-    b_torque_nm,
-    b_speed_rad_s,
-    soc,
+    ripple_on: ArrayLike,
+    b_carries: ArrayLike,
+    engine_torque_nm: ArrayLike,
+    a_torque_nm: ArrayLike,
+    a_speed_rad_s: ArrayLike,
+    b_torque_nm: ArrayLike,
+    b_speed_rad_s: ArrayLike,
+    soc: ArrayLike,
     pack: battery_model.PackValues,
     n_phases: int = N_PHASES,
-):
+) -> tuple[np.ndarray, np.ndarray, battery_model.BatteryState]:
     """Machines' bus powers and the battery's response averaged over a firing period.
 
     Parameters
