@@ -47,9 +47,7 @@ def run(args: argparse.Namespace) -> int:
     traj = sim.simulate(vehicle, cycle, repeat=args.repeat, **kwargs)
     summary = traj.summary()
     if args.conventional:
-        conv = sim.conventional_mpg(
-            vehicle, cycle, repeats=args.conventional_repeats, **kwargs
-        )
+        conv = sim.conventional_mpg(vehicle, cycle, repeats=args.conventional_repeats, **kwargs)
         summary["mpg_conventional"] = conv["mpg_conventional"]
         summary["conventional"] = conv
     else:
