@@ -448,11 +448,17 @@ def parked_charging(vehicle: VehicleParams, n_grid: int = 401) -> dict[str, floa
 
 
 @functools.lru_cache(maxsize=32)
-def parked_charging_fuel_per_soc_g(vehicle: VehicleParams) -> float:
+def parked_charging_fuel_per_soc_g(vehicle: VehicleParams, fidelity: str = "quasi-static") -> float:
     """eta_d of Eq. 3.30: fuel per unit SOC recovered charging parked [g] (cached).
 
-    See :func:`parked_charging`. Divide by 100 for the dissertation's "per 1 % SOC".
+    See :func:`parked_charging`. Divide by 100 for the dissertation's "per 1 % SOC". For a
+    run of the ``"dynamic"`` fidelity it is the parked charging of its own model, whose A
+    reacts the engine's ripple while the brakes hold the shaft: the quasi-static model
+    books that as its mean with ``ripple_cancellation_loss`` (docs/reproduction/
+    ch3-dynamic.md, Section 2).
     """
+    if fidelity == "dynamic":
+        vehicle = vehicle.replace(ripple_cancellation_loss=True)
     return parked_charging(vehicle)["fuel_per_soc_g"]
 
 

@@ -162,7 +162,7 @@ class Trajectory:
     def corrected_mpg_series(self, method: str = "eq330") -> np.ndarray:
         """Real-time cumulative SOC-corrected MPG (Fig. 3.16) at each step end."""
         eta = (
-            metrics.parked_charging_fuel_per_soc_g(self.vehicle)
+            metrics.parked_charging_fuel_per_soc_g(self.vehicle, self.fidelity)
             if method == "eq330"
             else metrics.ev_distance_per_soc_m(self.vehicle, self.base_cycle)
         )
@@ -189,7 +189,10 @@ class Trajectory:
         """
         base: dict[str, Any] = {
             "vehicle": self.vehicle.name,
-            "ripple_cancellation_loss": self.vehicle.ripple_cancellation_loss,
+            # The quasi-static option only: the dynamic fidelity carries the ripple itself.
+            "ripple_cancellation_loss": (
+                self.vehicle.ripple_cancellation_loss if self.fidelity == "quasi-static" else None
+            ),
             "cycle": self.cycle.name,
             "controller": self.controller,
             "fidelity": self.fidelity,
@@ -213,7 +216,7 @@ class Trajectory:
         dist, fuel = self.distance_total_m, self.fuel_total_g
         s0, s1 = self.soc_initial, self.soc_final
         try:
-            eta_d = metrics.parked_charging_fuel_per_soc_g(self.vehicle)
+            eta_d = metrics.parked_charging_fuel_per_soc_g(self.vehicle, self.fidelity)
         except ValueError:  # e.g. no working engine or battery: no parked charging exists
             eta_d = float("nan")
         try:

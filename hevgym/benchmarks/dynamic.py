@@ -52,7 +52,7 @@ def _eta_d_dynamic(vehicle) -> float:
     """Eq. 3.30's eta_d for a dynamic run: parked charging with A reacting the ripple."""
     from hevgym import metrics
 
-    return metrics.parked_charging_fuel_per_soc_g(_with_ripple_loss(vehicle))
+    return metrics.parked_charging_fuel_per_soc_g(vehicle, "dynamic")
 
 
 def _detail_window(schedule, time_s) -> tuple[float, float] | None:

@@ -161,7 +161,7 @@ class EECVTEnv(gym.Env):
         self.dt_s = cfg.dt_s
         self.soc_target = cfg.soc_target
         self.soc_init = cfg.soc_init[0] if cfg.soc_init[0] == cfg.soc_init[1] else cfg.soc_init
-        self.eta_d_g = float(metrics.parked_charging_fuel_per_soc_g(cfg.vehicle))
+        self.eta_d_g = float(metrics.parked_charging_fuel_per_soc_g(cfg.vehicle, cfg.fidelity))
         self.action_space = C.action_space(cfg)
         self.observation_space = C.observation_space(cfg.n_preview)
         self.observation_names = tuple(r.name for r in C.observation_rows(cfg.n_preview))

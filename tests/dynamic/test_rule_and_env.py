@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import hevgym  # noqa: F401  (registers the env ids)
-from hevgym import sim
+from hevgym import metrics, sim
 from hevgym.controllers import rule_based as rb
 from hevgym.errors import ConfigError
 from hevgym.params import preset
@@ -69,6 +69,13 @@ def test_simulate_runs_the_controller_or_replays_the_quasi_static_schedule(cycle
     for t in (own, replay):
         assert set(ref.signals) <= set(t.signals)
         assert t.ledger.residual_fraction < 1e-3
+    # Eq. 3.30's eta_d is the parked charging of the run's own model (A reacts the ripple).
+    summary, ref_summary = own.summary(), ref.summary()
+    booked = VEH.replace(ripple_cancellation_loss=True)
+    assert summary["eta_d_g_per_soc"] == metrics.parked_charging(booked)["fuel_per_soc_g"]
+    assert summary["eta_d_g_per_soc"] > ref_summary["eta_d_g_per_soc"]
+    assert summary["ripple_cancellation_loss"] is None
+    assert ref_summary["ripple_cancellation_loss"] is False
     with pytest.raises(ConfigError, match="engine_schedule"):
         sim.simulate(VEH, cyc, fidelity="dynamic", engine_schedule="thermostat")
     with pytest.raises(ConfigError, match="backward"):
