@@ -7,11 +7,10 @@ import pytest
 
 from hevgym.params import available_presets, preset
 from hevgym.physics import battery, engine, machine
-from hevgym.physics.ledger import INPUT_TERMS, OUTPUT_TERMS, EnergyLedger
+from hevgym.physics.ledger import EnergyLedger
 from hevgym.powertrain import EECVT, decode_flags
 from hevgym.powertrain import eecvt as E
-
-N = 4000
+from tests.powertrain.batches import random_batch, residual_fraction
 
 
 @pytest.fixture(scope="module", params=available_presets())
@@ -19,44 +18,11 @@ def pt(request):
     return EECVT(preset(request.param))
 
 
-def _random_batch(pt: EECVT, rng: np.random.Generator, n: int = N):
-    """Speeds, accelerations, grades, SOCs and engine commands over the whole range."""
-    v0 = rng.uniform(0.0, 40.0, n)
-    v0[: n // 20] = 0.0
-    accel = rng.uniform(-6.0, 6.0, n)
-    accel[n // 20 : n // 10] = 0.0
-    dt = rng.choice([0.1, 1.0, 2.0], n)
-    v1 = np.maximum(v0 + accel * dt, 0.0)
-    grade = rng.uniform(-0.08, 0.08, n)
-    drag = rng.uniform(0.0, 0.4, n) * (rng.uniform(size=n) < 0.3)
-    bp = pt.vehicle.battery
-    soc = rng.uniform(bp.soc_min, bp.soc_max, n)
-    soc[:50] = bp.soc_min
-    soc[50:100] = bp.soc_max
-    on, w, t = pt.engine_command(rng.uniform(-1.0, 1.0, n))
-    # A quarter of the commands are arbitrary (w, T), some outside the engine's envelope.
-    arb = rng.uniform(size=n) < 0.25
-    eng = pt.vehicle.engine
-    on = np.where(arb, rng.uniform(size=n) < 0.8, on)
-    w = np.where(arb, rng.uniform(0.5 * eng.idle_speed_rad_s, 1.1 * eng.max_speed_rad_s, n), w)
-    t = np.where(arb, rng.uniform(-10.0, 1.2 * eng.peak_torque_nm, n), t)
-    d = pt.demand(v0, v1, dt, grade, drag)
-    return d, soc, on, w, t, dt
-
-
-def _residual_fraction(r):
-    terms = r.ledger_terms()
-    inputs = sum(terms[k] for k in INPUT_TERMS)
-    outputs = sum(terms[k] for k in OUTPUT_TERMS)
-    scale = sum(np.abs(v) for v in terms.values())
-    return np.abs(inputs - outputs) / np.maximum(scale, 1e-300), scale
-
-
 def test_ledger_closes_every_step(pt):
     rng = np.random.default_rng(1)
-    d, soc, on, w, t, dt = _random_batch(pt, rng)
+    d, soc, on, w, t, dt = random_batch(pt, rng)
     r = pt.step(d, soc, on, w, t, dt)
-    frac, scale = _residual_fraction(r)
+    frac, scale = residual_fraction(r)
     idle = scale == 0  # parked with the engine off: nothing moves, every term is exactly 0
     assert np.all(~r.engine_on[idle] & (d.speed_start_mps[idle] == 0) & (r.speed_mps[idle] == 0))
     assert frac.max() < 1e-9, decode_flags(r.flags[np.argmax(frac)])
@@ -71,7 +37,7 @@ def test_ledger_closes_every_step(pt):
 
 def test_step_outputs_are_finite_and_battery_never_infeasible(pt):
     rng = np.random.default_rng(2)
-    d, soc, on, w, t, dt = _random_batch(pt, rng)
+    d, soc, on, w, t, dt = random_batch(pt, rng)
     with np.errstate(all="raise"):
         r = pt.step(d, soc, on, w, t, dt)
     for name, value in r._asdict().items():
@@ -83,7 +49,7 @@ def test_step_outputs_are_finite_and_battery_never_infeasible(pt):
 
 def test_limits_hold(pt):
     rng = np.random.default_rng(3)
-    d, soc, on, w, t, dt = _random_batch(pt, rng)
+    d, soc, on, w, t, dt = random_batch(pt, rng)
     r = pt.step(d, soc, on, w, t, dt)
     v = pt.vehicle
     tol = 1e-9
@@ -135,7 +101,7 @@ def test_limits_hold(pt):
 
 def test_engine_off_burns_no_fuel(pt):
     rng = np.random.default_rng(4)
-    d, soc, _, w, t, dt = _random_batch(pt, rng)
+    d, soc, _, w, t, dt = random_batch(pt, rng)
     r = pt.step(d, soc, False, w, t, dt)
     np.testing.assert_array_equal(r.fuel_g, 0.0)
     np.testing.assert_array_equal(r.energy_fuel_j, 0.0)
@@ -193,9 +159,9 @@ def test_table_3_1_modes_reachable(mode, v0, v1, on, engine_speed, engine_torque
     assert float(r.engine_torque_nm) == (engine_torque if on else 0.0)  # no limit bound
 
 
-def test_all_modes_appear_in_a_random_batch():
+def test_all_modes_appear_in_arandom_batch():
     pt = EECVT(preset("sedan-ch3"))
-    d, soc, on, w, t, dt = _random_batch(pt, np.random.default_rng(5))
+    d, soc, on, w, t, dt = random_batch(pt, np.random.default_rng(5))
     modes = set(_mode(pt.step(d, soc, on, w, t, dt)))
     for a in ("motor", "generator"):
         for b in ("motor", "generator"):
@@ -218,7 +184,7 @@ def test_shortfall_gives_positive_speed_error_and_ledger_closes():
     b_env = machine.max_torque_nm(pt.vehicle.machine_b, r.b_speed_rad_s)
     assert np.all(r.b_torque_nm <= b_env * (1 + 1e-9))
     assert np.all(r.speed_mps > d.speed_start_mps)
-    frac, _ = _residual_fraction(r)
+    frac, _ = residual_fraction(r)
     assert frac.max() < 1e-9
 
 
@@ -273,7 +239,7 @@ def _derate_cases(pt: EECVT, monkeypatch, seeds=range(3)):
 
     monkeypatch.setattr(EECVT, "_derate_engine", record)
     for seed in seeds:
-        pt.step(*_random_batch(pt, np.random.default_rng(seed), 8000))
+        pt.step(*random_batch(pt, np.random.default_rng(seed), 8000))
     monkeypatch.undo()
     hi = np.concatenate([c[0] for c in seen])
     sub = [np.concatenate([c[1][i] for c in seen]) for i in range(4)]
@@ -386,7 +352,7 @@ def test_parked_charging_is_not_derated():
     assert float(r.speed_mps) == 0.0 and float(r.speed_error_mps) == 0.0
     assert float(r.battery_power_w) < -0.8 * line.best_power_w  # charging
     assert float(r.soc) > 0.5
-    frac, _ = _residual_fraction(r)
+    frac, _ = residual_fraction(r)
     assert float(frac) < 1e-9
 
 
@@ -476,7 +442,7 @@ def test_a_electrical_power_is_that_of_the_reported_torque_and_speed(pt):
     """A's electrical power, taken from B's bounds where the engine torque did not change,
     is the machine model's at the reported torque and speed bit for bit: in a batch and
     for single values, with derates, shortfalls and A's torque limit among them."""
-    d, soc, on, w, t, dt = _random_batch(pt, np.random.default_rng(11), 1500)
+    d, soc, on, w, t, dt = random_batch(pt, np.random.default_rng(11), 1500)
     r = pt.step(d, soc, on, w, t, dt)
     flags = r.flags
     for bit in (E.ENGINE_DERATED, E.SHORTFALL, E.A_TORQUE_LIMIT):
@@ -546,7 +512,7 @@ def test_overspeed_flags_at_high_speed():
     assert abs(float(r.b_torque_nm)) < 1e-9  # no torque beyond the envelope (round-off)
     assert "shortfall" in flags and float(r.speed_error_mps) > 0  # coasts down
     assert "friction_brake" not in flags and float(r.brake_torque_nm) == 0.0
-    frac, _ = _residual_fraction(r)
+    frac, _ = residual_fraction(r)
     assert float(frac) < 1e-9
 
 

@@ -15,7 +15,7 @@ from hevgym.physics import battery, machine
 from hevgym.powertrain import EECVT, ripple_mean
 from hevgym.powertrain import eecvt as E
 from hevgym.powertrain.failures import FailedPowertrain
-from tests.powertrain.test_eecvt import _random_batch, _residual_fraction
+from tests.powertrain.batches import random_batch, residual_fraction
 
 VEH = preset("sedan-ch3")
 VEH_R = VEH.replace(ripple_cancellation_loss=True)
@@ -89,10 +89,10 @@ def test_parked_b_carries_no_ripple_and_no_ripple_costs_nothing():
 def test_step_books_the_loss_keeps_the_window_and_closes_the_ledger(name):
     plain_pt = EECVT(preset(name))
     pt = EECVT(preset(name).replace(ripple_cancellation_loss=True))
-    d, soc, on, w, t, dt = _random_batch(pt, np.random.default_rng(3))
+    d, soc, on, w, t, dt = random_batch(pt, np.random.default_rng(3))
     r = pt.step(d, soc, on, w, t, dt)
     r0 = plain_pt.step(d, soc, on, w, t, dt)
-    frac, _ = _residual_fraction(r)
+    frac, _ = residual_fraction(r)
     assert frac.max() < 1e-9
     # Nothing changes where the engine does not fire.
     off = ~r.engine_on
