@@ -8,10 +8,11 @@ designs. ``sweep_throughput_representative`` takes every 40th design of the ship
 1,920-design sweep (seed 1): 48 designs whose mean wall time in that sweep (0.93 s) is the
 whole sweep's (0.88 s), the rate a sizing study sees; 6 of them ECMS cannot balance (12.5 %
 against the sweep's 6.6 %, all of the kind that does not reach the band in 30 passes).
-``sweep_throughput_representative_valid_only`` runs the same sample as a sweep of valid
-designs (``evaluate_design(valid_only=True)``: ECMS only where Table 4.7 holds, as the
-dissertation's study sampled valid designs); it reports all designs per second and the
-valid ones evaluated per second.
+``sweep_throughput_representative_valid_only`` runs every 10th design of that sweep (192)
+as a sweep of valid designs (``evaluate_design(valid_only=True)``: ECMS only where Table 4.7
+holds, as the dissertation's study sampled valid designs); it reports all designs per second
+and the valid ones evaluated per second (the 48-design sample holds only 10 valid designs,
+too few for that rate).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ N_DESIGNS = 8
 SWEEP_N, SWEEP_SEED = 240, 0
 # docs/results/design/sweep_udds_hwfet_1920_seed1.csv.gz: every 40th of its designs.
 REPRESENTATIVE_N, REPRESENTATIVE_SEED, REPRESENTATIVE_STRIDE = 1920, 1, 40
+VALID_ONLY_STRIDE = 10  # every 10th: about 80 valid designs
 
 
 def _throughput(n: int = N_DESIGNS, workers: int = 2) -> dict[str, float]:
@@ -32,10 +34,10 @@ def _throughput(n: int = N_DESIGNS, workers: int = 2) -> dict[str, float]:
     return _rate(latin_hypercube(SWEEP_N, SWEEP_SEED)[:n], workers)
 
 
-def _representative_designs():
+def _representative_designs(stride: int = REPRESENTATIVE_STRIDE):
     from hevgym.design.space import latin_hypercube
 
-    return latin_hypercube(REPRESENTATIVE_N, REPRESENTATIVE_SEED)[::REPRESENTATIVE_STRIDE]
+    return latin_hypercube(REPRESENTATIVE_N, REPRESENTATIVE_SEED)[::stride]
 
 
 def _representative(workers: int = 2) -> dict[str, float]:
@@ -43,9 +45,9 @@ def _representative(workers: int = 2) -> dict[str, float]:
 
 
 def _representative_valid_only(workers: int = 2) -> dict[str, float]:
-    """The representative sample as a sweep of valid designs only (``valid_only``): ECMS
-    runs on the designs that meet Table 4.7, the others get their violations and J_c."""
-    return _rate(_representative_designs(), workers, valid_only=True)
+    """Every 10th design of the sweep as a sweep of valid designs only (``valid_only``):
+    ECMS runs on the designs that meet Table 4.7, the others get their violations and J_c."""
+    return _rate(_representative_designs(VALID_ONLY_STRIDE), workers, valid_only=True)
 
 
 def _timed_evaluation(x, valid_only: bool) -> tuple[dict, float]:
