@@ -123,6 +123,11 @@ def bsfc_g_per_kwh(p: EngineParams, torque_nm: ArrayLike, speed_rad_s: ArrayLike
         return np.where(power > 0.0, mdot / np.where(power > 0, power, 1.0) * 3.6e9, np.inf)
 
 
+def firing_order(p: EngineParams) -> float:
+    """Firings per crank revolution of a four-stroke engine, ``n_cylinders / 2`` [-]."""
+    return 0.5 * p.cylinders
+
+
 def torque_ripple_nm(
     p: EngineParams, mean_torque_nm: ArrayLike, crank_angle_rad: ArrayLike
 ) -> np.ndarray:
@@ -133,12 +138,21 @@ def torque_ripple_nm(
     grow with load: ``a_k = f_k (|T_mean| + T_0)``. Zero mean over a firing period.
     """
     t = np.abs(np.asarray(mean_torque_nm, dtype=float)) + p.ripple_offset_nm
-    order = 0.5 * p.cylinders
+    order = firing_order(p)
     theta = np.asarray(crank_angle_rad, dtype=float)
     return t * (
         p.ripple_first_fraction * np.sin(order * theta + p.ripple_first_phase_rad)
         + p.ripple_second_fraction * np.sin(2.0 * order * theta + p.ripple_second_phase_rad)
     )
+
+
+def torque_ripple_rms_nm(p: EngineParams, mean_torque_nm: ArrayLike) -> np.ndarray:
+    """RMS of :func:`torque_ripple_nm` over a firing period [N·m].
+
+    The two harmonics are orthogonal, so ``(|T| + T_0) sqrt(f_1^2 + f_2^2) / sqrt(2)``.
+    """
+    t = np.abs(np.asarray(mean_torque_nm, dtype=float)) + p.ripple_offset_nm
+    return t * (np.hypot(p.ripple_first_fraction, p.ripple_second_fraction) / np.sqrt(2.0))
 
 
 class OptimalLine:

@@ -628,7 +628,7 @@ class DynamicStepper:
         comp_gain = -tor.i_as / k2 if (cfg.cancel_ripple and cfg.shaft_compensation) else 0.0
         held = 1.0 if cfg.a_reacts_ripple else 0.0
         cancel = held if cfg.cancel_ripple else 0.0
-        order = 0.5 * eng.cylinders
+        order = engine_model.firing_order(eng)
 
         # Controller constants.
         j_side = tor.i_e + tor.i_ar

@@ -46,24 +46,12 @@ N_PHASES = 64
 
 
 @functools.lru_cache(maxsize=16)
-def _unit_ripple(engine: EngineParams, n_phases: int) -> np.ndarray:
-    """r(theta) / (|T_E| + T_0) at ``n_phases`` crank angles over one firing period [-]."""
-    period = 2.0 * np.pi / (0.5 * engine.cylinders)  # crank angle of one firing [rad]
+def _crank_angles(engine: EngineParams, n_phases: int) -> np.ndarray:
+    """``n_phases`` crank angles spread evenly over one firing period [rad]."""
+    period = 2.0 * np.pi / engine_model.firing_order(engine)
     theta = np.arange(n_phases) * (period / n_phases)
-    # The ripple's shape is the same at every load: divide out the amplitude |T| + T_0.
-    unit = engine_model.torque_ripple_nm(engine, 1.0, theta) / (1.0 + engine.ripple_offset_nm)
-    unit.setflags(write=False)
-    return unit
-
-
-def ripple_rms_nm(engine: EngineParams, engine_torque_nm: ArrayLike) -> np.ndarray:
-    """RMS of the engine's torque ripple at a mean torque [N·m] (Section 3.2.4).
-
-    ``(|T_E| + T_0) sqrt(f_1^2 + f_2^2) / sqrt(2)`` with the two harmonics' fractions f_k.
-    """
-    amplitude = np.abs(np.asarray(engine_torque_nm, dtype=float)) + engine.ripple_offset_nm
-    shape = np.hypot(engine.ripple_first_fraction, engine.ripple_second_fraction) / np.sqrt(2.0)
-    return amplitude * shape
+    theta.setflags(write=False)
+    return theta
 
 
 def period_mean(
@@ -105,10 +93,10 @@ def period_mean(
         the broadcast batch shape. ``battery.chemical_power_w - battery.loss_w`` equals
         the mean terminal power, A's and B's mean bus powers plus the accessories.
     """
-    unit = _unit_ripple(vehicle.engine, n_phases)
-    t_e = np.asarray(engine_torque_nm, dtype=float)
-    amplitude = np.where(ripple_on, np.abs(t_e) + vehicle.engine.ripple_offset_nm, 0.0)
-    r = amplitude[..., None] * unit  # (..., n_phases)
+    theta = _crank_angles(vehicle.engine, n_phases)
+    t_e = np.asarray(engine_torque_nm, dtype=float)[..., None]
+    on = np.asarray(ripple_on)[..., None]
+    r = np.where(on, engine_model.torque_ripple_nm(vehicle.engine, t_e, theta), 0.0)
     r_b = np.where(np.asarray(b_carries)[..., None], r, 0.0)
     w_a = np.asarray(a_speed_rad_s, dtype=float)[..., None]
     w_b = np.asarray(b_speed_rad_s, dtype=float)[..., None]

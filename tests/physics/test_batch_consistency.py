@@ -92,6 +92,7 @@ CASES = {
     "engine.bsfc_g_per_kwh": (lambda t, w: engine.bsfc_g_per_kwh(ENG, t, w), [T_ENG, W_ENG]),
     "engine.torque_ripple_nm": (
         lambda t, th: engine.torque_ripple_nm(ENG, t, th), [T_ENG, _u(0, 20)]),
+    "engine.torque_ripple_rms_nm": (lambda t: engine.torque_ripple_rms_nm(ENG, t), [T_ENG]),
     "engine.OptimalLine.torque_nm": (LINE.torque_nm, [W_ENG]),
     "engine.OptimalLine.point_for_power": (LINE.point_for_power, [_u(-1e3, 1.1 * 75e3)]),
     "machine.max_torque_nm": (lambda w: machine.max_torque_nm(MB, w), [W_M]),
@@ -134,7 +135,7 @@ CASES = {
 
 
 # Public functions that are not elementwise maps of arrays (constructors of cached tables).
-NOT_ELEMENTWISE = {"engine.optimal_line"}
+NOT_ELEMENTWISE = {"engine.optimal_line", "engine.firing_order"}  # of parameters only
 
 
 def test_every_public_physics_function_is_covered():

@@ -12,6 +12,7 @@ from hevgym import cli, sim
 from hevgym.errors import ConfigError
 from hevgym.params import preset
 from hevgym.physics import battery, machine
+from hevgym.physics import engine as engine_model
 from hevgym.powertrain import EECVT, ripple_mean
 from hevgym.powertrain import eecvt as E
 from hevgym.powertrain.failures import FailedPowertrain
@@ -31,7 +32,7 @@ def _mean(t_e, t_a, w_a, t_b, w_d, b_carries=True, vehicle=VEH, n_phases=ripple_
 def test_each_machine_adds_the_quadratic_loss_of_the_ripple_current():
     """Mean torques beyond the ripple's peak keep every power's sign: only i^2 losses grow."""
     t_e, w_a, t_b, w_d = 110.0, 150.0, 100.0, 80.0
-    r_rms = float(ripple_mean.ripple_rms_nm(VEH.engine, t_e))
+    r_rms = float(engine_model.torque_ripple_rms_nm(VEH.engine, t_e))
     assert r_rms == pytest.approx(130.0 * np.hypot(0.35, 0.15) / np.sqrt(2.0))
     p_ea, p_eb, _ = _mean(t_e, -t_e, w_a, t_b, w_d)
     for m, t, w, p in ((VEH.machine_a, -t_e, w_a, p_ea), (VEH.machine_b, t_b, w_d, p_eb)):
@@ -46,7 +47,9 @@ def test_penalty_grows_where_the_ripple_reverses_b_and_the_samples_converge():
     fine = _mean(110.0, -110.0, 150.0, 0.0, w_d, n_phases=100_000)
     coarse = _mean(110.0, -110.0, 150.0, 0.0, w_d)
     a, _ = machine.bus_power_coefficients(VEH.machine_b, w_d)
-    r = 130.0 * ripple_mean._unit_ripple(VEH.engine, 100_000)
+    r = engine_model.torque_ripple_nm(
+        VEH.engine, 110.0, ripple_mean._crank_angles(VEH.engine, 100_000)
+    )
     expected = (
         float(a) * np.mean(r * r)
         + VEH.machine_b.efficiency_penalty * w_d * np.mean(np.abs(r))
