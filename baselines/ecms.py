@@ -100,6 +100,8 @@ _SETTLE_TOL = 1e-15
 # Factors closer than this (relative) are one factor to the search: its bracket counts as
 # closed there, and an exact run of one stands for the other.
 _SAME_FACTOR_REL = 1e-12
+# What may stand in for exact runs in tune_equivalence's search (see its docstring).
+_ESTIMATES = ("sweep", "settled", "exact")
 # A reference bus power this close to a battery limit [relative, W] is stepped exactly too.
 _WINDOW_MARGIN_REL = 1e-6
 _WINDOW_MARGIN_W = 1.0
@@ -723,12 +725,16 @@ class TuningError(ConvergenceError):
     """:func:`tune_equivalence` found no charge-sustaining factor.
 
     ``closest_factor`` is the factor whose run came closest to balancing the cycle (None
-    where SOC_d keeps one sign over the whole search range).
+    where SOC_d keeps one sign over the whole search range). ``kind`` says why:
+    ``"one_sign"`` (SOC_d keeps one sign over the search range), ``"jump"`` (two exact runs
+    a round-off apart lie on either side of the tolerance band) or ``"max_iter"`` (the
+    passes ran out first).
     """
 
-    def __init__(self, closest_factor: float | None, message: str) -> None:
+    def __init__(self, closest_factor: float | None, message: str, kind: str) -> None:
         super().__init__(message)
         self.closest_factor = closest_factor
+        self.kind = kind
 
 
 @dataclass(frozen=True)
@@ -766,6 +772,7 @@ def tune_equivalence(
     bounds: tuple[float, float] = (0.05, 50.0),
     method: str = "relaxation",
     reuse_steps: bool = True,
+    estimates: str = "sweep",
 ) -> TuningResult:
     """Tune the equivalence factor until the cycle is charge sustaining (Eq. 4.24-4.26).
 
@@ -786,6 +793,15 @@ def tune_equivalence(
     reuse_steps
         Relaxation only: step the trace's candidates once and reuse them in every pass (see
         :func:`run_ecms`).
+    estimates
+        Relaxation only: what stands in for a factor's exact run while the search looks for
+        the root. ``"sweep"`` (default): one relaxation sweep warm-started from the
+        bracket's trajectories. ``"settled"``: that sweep followed by the better guess its
+        decisions imply (:meth:`_Candidates.settled`: the SOC increments at their fixed
+        point, the stretches behind the trace stepped from the speed reached), much closer
+        to the exact run where the vehicle trails the trace, at the cost of that guess;
+        where the reference steps are not reused it is ``"sweep"``. ``"exact"``: every pass
+        runs its factors exactly.
 
     Returns
     -------
@@ -816,6 +832,8 @@ def tune_equivalence(
         raise ConfigError(f"max_iter={max_iter!r} must be >= 1")
     if method not in ("relaxation", "sequential"):
         raise ConfigError(f"method={method!r} must be 'relaxation' or 'sequential'")
+    if estimates not in _ESTIMATES:
+        raise ConfigError(f"estimates={estimates!r} must be one of {', '.join(_ESTIMATES)}")
     soc0 = powertrain.vehicle.soc_initial if soc_initial is None else float(soc_initial)
     tr = _trace(powertrain, cycle)
     n = cycle.n_steps
@@ -823,7 +841,7 @@ def tune_equivalence(
     pts: list[list] = []
     history: list[tuple[float, float]] = []
     passes = 0
-    trusted = [True]  # whether one-sweep estimates may stand in for exact runs
+    trusted = [estimates != "exact"]  # whether estimates may stand in for exact runs
 
     reuse = _reusable(powertrain, reuse_steps) and method != "sequential"
     cands = _Candidates(powertrain, tr, acts, soc0) if reuse else None
@@ -868,6 +886,8 @@ def tune_equivalence(
         _, _, _, new, vnew = _sweep(
             powertrain, tr, factors, penalty, acts, soc0, guesses, vguesses, cands
         )
+        if estimates == "settled" and cands is not None:
+            new, vnew = cands.settled(soc0, new, vnew, np.arange(factors.size))
         for j, f in enumerate(factors):
             pts.append([float(f), float(new[-1, j] - soc0), new[:, j], None, vnew[:, j]])
             history.append((float(f), float(new[-1, j] - soc0)))
@@ -938,6 +958,7 @@ def tune_equivalence(
                 f"ECMS cannot balance cycle {cycle.name!r}: SOC_d jumps from {a[1]:+.4g} to "
                 f"{b[1]:+.4g} at equivalence factor {a[0]:.6g} (tolerance {tol:g}); a finer "
                 "candidate grid (more action levels) makes the jump smaller",
+                "jump",
             )
         g = (fb - fa) / (b[0] - a[0])  # Eq. (4.26)
         s_new = b[0] - fb / g  # Eq. (4.25)
@@ -960,6 +981,7 @@ def tune_equivalence(
             f"{ends[-1][0]:.4g}; it keeps one sign over the search range "
             f"[{lo_b:g}, {hi_b:g}], so no factor makes the cycle charge sustaining "
             f"(|SOC_d| <= {tol:g})",
+            "one_sign",
         )
     best = min(pts, key=lambda q: abs(q[1]))
     raise TuningError(
@@ -967,4 +989,5 @@ def tune_equivalence(
         f"ECMS tuning on cycle {cycle.name!r} did not reach |SOC_d| <= {tol:g} in "
         f"{passes} passes (max_iter={max_iter}); closest: SOC_d={best[1]:+.4g} at "
         f"equivalence {best[0]:.6g}",
+        "max_iter",
     )

@@ -29,7 +29,9 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     x = np.array(_floats(args.x, len(NAMES), "x"))
     start = time.perf_counter()
-    result = evaluate_design(x, reading=args.reading, architecture=args.architecture)
+    result = evaluate_design(
+        x, reading=args.reading, architecture=args.architecture, retry_settled=args.retry_settled
+    )
     result["wall_s"] = time.perf_counter() - start
     result["j"] = (
         None
@@ -55,7 +57,10 @@ def _sweep(args: argparse.Namespace) -> int:
         evaluate_static
         if args.static
         else functools.partial(
-            evaluate_design, architecture=args.architecture, valid_only=args.valid_only
+            evaluate_design,
+            architecture=args.architecture,
+            valid_only=args.valid_only,
+            retry_settled=args.retry_settled,
         )
     )
     summary = run_sweep(
@@ -299,6 +304,15 @@ def _architecture_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _retry_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--retry-settled",
+        action="store_true",
+        help="where ECMS's factor search runs out of passes, search again on settled "
+        "estimates (slower on such designs; balances some that trail the trace)",
+    )
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("design", help="co-design of the EECVT (Chapter 4)")
     dsub = parser.add_subparsers(dest="design_command", metavar="ACTION", required=True)
@@ -308,6 +322,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--alpha", type=float, default=1.0, help="weight of J_c in J (Eq. 4.3)")
     p.add_argument("--reading", choices=("consistent", "printed"), default="consistent")
     _architecture_argument(p)
+    _retry_argument(p)
     add_json_argument(p)
     p.set_defaults(func=_evaluate)
 
@@ -329,6 +344,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="ECMS only for designs that meet Table 4.7 (the others: violations and J_c)",
     )
     _architecture_argument(p)
+    _retry_argument(p)
     add_json_argument(p)
     p.set_defaults(func=_sweep)
 

@@ -40,18 +40,32 @@ MAX_SPEED_ERROR_MPS = 0.5
 INITIAL_FACTORS = (2.6, 2.75, 2.9)
 # Relative half-width of the bracket started from a related problem's factor.
 SEEDED_HALF_WIDTH = 0.03
+# Passes of each secant search (tune_equivalence's max_iter).
+MAX_PASSES = 30
 
 
 def ecms_mpg(
-    vehicle, cycle, architecture: str = "eecvt", seed_factor: float | None = None
+    vehicle,
+    cycle,
+    architecture: str = "eecvt",
+    seed_factor: float | None = None,
+    retry_settled: bool = False,
 ) -> tuple[float, float, float]:
     """Charge-sustaining ECMS on one cycle: MPG, the tuned factor, the largest speed error.
 
     The MPG is Eq. 3.30-corrected over the distance actually driven (a design too weak to
     follow the trace drives less than the cycle's distance). ``seed_factor`` (a related
     problem's tuned factor) centres the first secant pass; default :data:`INITIAL_FACTORS`.
+
+    ``retry_settled``: where the search on one-sweep estimates runs out of passes on a
+    grid, search that grid again on settled estimates (``tune_equivalence(estimates=
+    "settled")``) before the next grid. One-sweep estimates mislead where the vehicle
+    trails the trace (a sweep moves a speed error one step along a stretch behind it):
+    their SOC_d can lie 0.08 from the exact run's, and the search chases a root that is not
+    there. Off by default: it changes no design the first search balances, but costs 1.5x
+    the CPU time on the designs it gives up on (docs/reproduction/ch4.md, "Designs ECMS
+    cannot balance").
     """
-    from baselines.ecms import tune_equivalence
     from hevgym import metrics
     from hevgym.powertrain.architectures import make_powertrain
 
@@ -61,9 +75,7 @@ def ecms_mpg(
     initial = INITIAL_FACTORS if seed_factor is None else _bracket(seed_factor)
     for levels in CANDIDATE_LEVELS:
         try:
-            tuned = tune_equivalence(
-                pt, cycle, actions=np.linspace(-1, 1, levels), max_iter=30, initial=initial
-            )
+            tuned = _tune(pt, cycle, levels, initial, retry_settled)
             break
         except ConvergenceError as exc:
             if levels == CANDIDATE_LEVELS[-1]:
@@ -86,6 +98,7 @@ def evaluate_design(
     reading: str = "consistent",
     architecture: str = "eecvt",
     valid_only: bool = False,
+    retry_settled: bool = False,
 ) -> dict[str, Any]:
     """Evaluate one design (Table 4.1 units) with true ECMS; see the module docstring.
 
@@ -94,6 +107,8 @@ def evaluate_design(
     ``valid_only`` runs ECMS only on designs that meet Table 4.7 (the dissertation's study
     sampled "valid powertrain designs"): a design that breaks a constraint is returned with
     its violations, J_c and no MPG (``error`` None: it was not evaluated, not failed).
+    ``retry_settled`` searches a grid again on settled estimates where the first search
+    runs out of passes (see :func:`ecms_mpg`).
 
     Returns
     -------
@@ -114,8 +129,12 @@ def evaluate_design(
         out["wall_s"] = time.perf_counter() - start
         return out
     try:
-        mpg_u, s_u, err_u = ecms_mpg(vehicle, _cycle(urban), architecture)
-        mpg_h, s_h, err_h = ecms_mpg(vehicle, _cycle(highway), architecture, seed_factor=s_u)
+        mpg_u, s_u, err_u = ecms_mpg(
+            vehicle, _cycle(urban), architecture, retry_settled=retry_settled
+        )
+        mpg_h, s_h, err_h = ecms_mpg(
+            vehicle, _cycle(highway), architecture, seed_factor=s_u, retry_settled=retry_settled
+        )
     except (ConvergenceError, InfeasibleError) as exc:
         out.update(mpg_udds=None, mpg_hwfet=None, mpg_combined=None, error=str(exc))
         out["feasible"] = False
@@ -133,6 +152,21 @@ def evaluate_design(
             out["feasible"] = False
     out["wall_s"] = time.perf_counter() - start
     return out
+
+
+def _tune(pt, cycle, levels: int, initial: tuple[float, ...], retry_settled: bool):
+    """ECMS's factor on one candidate grid: the secant search on one-sweep estimates and,
+    with ``retry_settled``, where that runs out of passes, the search again on settled
+    estimates (see :func:`ecms_mpg`)."""
+    from baselines.ecms import TuningError, tune_equivalence
+
+    grid = {"actions": np.linspace(-1, 1, levels), "max_iter": MAX_PASSES, "initial": initial}
+    try:
+        return tune_equivalence(pt, cycle, **grid)
+    except TuningError as exc:
+        if exc.kind != "max_iter" or not retry_settled:
+            raise
+    return tune_equivalence(pt, cycle, estimates="settled", **grid)
 
 
 def _bracket(factor: float) -> tuple[float, float]:

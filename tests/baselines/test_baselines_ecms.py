@@ -128,6 +128,7 @@ def test_unbalanceable_cycle_raises(pt):
     with pytest.raises(ConvergenceError, match="cannot balance cycle 'downhill'") as info:
         tune_equivalence(pt, down, max_iter=12)
     assert info.value.closest_factor is None  # no factor comes close: SOC_d keeps its sign
+    assert info.value.kind == "one_sign"
 
 
 def test_tuning_iteration_bound(pt, cycle_part):
@@ -136,8 +137,11 @@ def test_tuning_iteration_bound(pt, cycle_part):
         tune_equivalence(pt, sl, max_iter=1, initial=(1.0, 6.0), tol=1e-9)
     # The closest factor is reported so that a finer grid can start from it.
     assert info.value.closest_factor in (1.0, 6.0)
+    assert info.value.kind == "max_iter"
     with pytest.raises(ConfigError):
         tune_equivalence(pt, sl, bounds=(2.0, 1.0))
+    with pytest.raises(ConfigError, match="estimates='guess' must be one of sweep, settled"):
+        tune_equivalence(pt, sl, estimates="guess")
 
 
 def test_demand_matches_cycle(pt):
@@ -213,6 +217,46 @@ def test_tuning_runs_each_factor_exactly_once(monkeypatch):
     f = np.array(factors)
     close = np.abs(f[:, None] - f[None, :]) <= 1e-12 * f[:, None]
     assert np.count_nonzero(close) == f.size  # each factor only matches itself
+
+
+def test_exact_estimates_run_every_factor_exactly(monkeypatch, pt, cycle_part):
+    import baselines.ecms as ecms
+
+    factors: list[float] = []
+    run = ecms._run_relaxation
+
+    def counted(powertrain, tr, s, *args):
+        factors.append(float(s[0]))
+        return run(powertrain, tr, s, *args)
+
+    monkeypatch.setattr(ecms, "_run_relaxation", counted)
+    sl = cycle_part("udds", 0, 300)
+    res = tune_equivalence(pt, sl, estimates="exact")
+    assert abs(res.soc_deviation) <= 1e-3
+    assert sorted(factors) == sorted({f for f, _ in res.history})  # each once, all exact
+    seq = run_ecms(pt, sl, res.equivalence, method="sequential")
+    assert seq.soc_deviation[0] == pytest.approx(res.soc_deviation, abs=1e-12)
+
+
+def test_settled_estimates_balance_a_design_one_sweep_estimates_cannot(monkeypatch):
+    # Design #157 of the seed-1 Latin hypercube trails UDDS: one-sweep estimates of its
+    # SOC_d are so far from the exact runs' that the secant search runs out of passes
+    # chasing them; settled estimates track the exact runs and the search balances it.
+    from baselines.ecms import TuningError
+    from hevgym.design.space import latin_hypercube, vehicle_for_design
+
+    design = EECVT(vehicle_for_design(latin_hypercube(1920, 1)[157]))
+    udds = cycles.load("udds")
+    grid = {"actions": np.linspace(-1, 1, 41), "max_iter": 30, "initial": (2.6, 2.75, 2.9)}
+    with pytest.raises(TuningError) as info:
+        tune_equivalence(design, udds, **grid)
+    assert info.value.kind == "max_iter"
+    res = tune_equivalence(design, udds, estimates="settled", **grid)
+    assert abs(res.soc_deviation) <= 1e-3
+    assert np.max(res.run.speed_error_mps) > 0.0  # it does trail the trace
+    seq = run_ecms(design, udds, res.equivalence, actions=grid["actions"], method="sequential")
+    np.testing.assert_array_equal(seq.actions, res.run.actions)
+    assert seq.soc_deviation[0] == pytest.approx(res.soc_deviation, abs=1e-12)
 
 
 def test_relaxation_from_a_near_guess_ends_after_two_sweeps_at_the_sequential_run(pt, cycle_part):

@@ -240,3 +240,24 @@ def test_cross_validated_residual_is_zero_for_an_exact_polynomial_and_flags_a_po
     assert low > 1e-3
     with pytest.raises(ConfigError, match="folds"):
         sg.cross_validated_residual(x, y, (1, 0, 0, 0, 2, 0, 1), folds=1)
+
+
+def test_retry_on_settled_estimates_balances_a_design_behind_the_trace(tmp_path):
+    # Design #157 of the seed-1 Latin hypercube: the search on one-sweep estimates runs out
+    # of passes on UDDS (tests/baselines: test_settled_estimates_balance_a_design_...);
+    # with the retry on settled estimates it balances, and trails UDDS by more than the
+    # 0.5 m/s trace_following allows.
+    import json
+
+    from hevgym.cli import main
+    from hevgym.design.space import latin_hypercube
+
+    x = latin_hypercube(1920, 1)[157]
+    out = tmp_path / "eval.json"
+    arg = ",".join(repr(float(v)) for v in x)  # round-trips exactly
+    assert main(["design", "evaluate", "--x", arg, "--retry-settled", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["error"] is None
+    assert 40.0 < result["mpg_udds"] < 70.0 and 40.0 < result["mpg_hwfet"] < 70.0
+    assert "trace_following" in result["violations"] and not result["feasible"]
+    assert result["max_speed_error_mps"] > 0.5

@@ -14,7 +14,7 @@ from hevgym.design.sweep import load_results
 def test_valid_only_skips_ecms_exactly_where_a_constraint_breaks(monkeypatch):
     calls = []
 
-    def counted(vehicle, cycle, architecture="eecvt", seed_factor=None):
+    def counted(vehicle, cycle, architecture="eecvt", seed_factor=None, retry_settled=False):
         calls.append(cycle.name)
         return 50.0, 2.7, 0.01
 
