@@ -102,6 +102,7 @@ def run_architecture(arch: str, args: argparse.Namespace, cache: EvalCache) -> l
         ScreenedEvaluator(arch, args.timeout),
         workers=args.workers,
         progress=False,
+        settings={"evaluator": "screened", "architecture": arch, "timeout_s": args.timeout},
     )
     x_ok, res_ok, n_ecms, n_timeout = _sweep_rows(db)
     if len(res_ok) < 3:

@@ -71,6 +71,7 @@ def _sweep(args: argparse.Namespace) -> int:
         backend=args.backend,
         workers=args.workers,
         address=args.address,
+        settings=_sweep_settings(args),
     )
     if args.csv:
         export_csv(args.db, args.csv)
@@ -82,6 +83,18 @@ def _sweep(args: argparse.Namespace) -> int:
     )
     write_json(args.json, summary)
     return 0
+
+
+def _sweep_settings(args: argparse.Namespace) -> dict[str, object]:
+    """What a sweep's evaluator does, recorded in its store (see ``run_sweep``)."""
+    if args.static:
+        return {"evaluator": "static"}
+    return {
+        "evaluator": "ecms",
+        "architecture": args.architecture,
+        "valid_only": bool(args.valid_only),
+        "retry_settled": bool(args.retry_settled),
+    }
 
 
 def _sources(args: argparse.Namespace, command: str) -> list[str]:

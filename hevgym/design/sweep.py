@@ -4,6 +4,9 @@ The designs of a sweep are a deterministic function of ``(n, seed)`` (a Latin hy
 scipy's ``qmc``), so a restarted sweep knows exactly which designs remain: every finished
 design is a row of an SQLite table keyed by its index, written (and committed) the moment
 its result arrives. Killing and restarting completes the rest without duplicates or losses.
+The store also records the evaluator's settings a sweep was started with (``settings`` of
+:func:`run_sweep`: the architecture, ``--valid-only``, ...) and refuses to resume with
+others, so one table never mixes designs evaluated two ways.
 
 Work runs on a local process pool by default, or on a Ray cluster (``backend="ray"``,
 a local one unless an address is given); both call the same evaluator, so they give the same
@@ -20,6 +23,7 @@ import io
 import json
 import sqlite3
 import time
+import warnings
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -52,6 +56,7 @@ def _connect(db: str | Path) -> sqlite3.Connection:
     con = sqlite3.connect(str(db))
     cols = ", ".join(f"{n} REAL" for n in NAMES)
     con.execute("CREATE TABLE IF NOT EXISTS sweep (key TEXT PRIMARY KEY, n INTEGER, seed INTEGER)")
+    con.execute("CREATE TABLE IF NOT EXISTS settings (name TEXT PRIMARY KEY, value TEXT)")
     con.execute(
         "CREATE TABLE IF NOT EXISTS designs (idx INTEGER PRIMARY KEY, "
         f"{cols}, feasible INTEGER, violations TEXT, mpg_udds REAL, mpg_hwfet REAL, "
@@ -77,6 +82,46 @@ def _check_sweep(con: sqlite3.Connection, n: int, seed: int) -> None:
             f"database holds a sweep with n={row[0]}, seed={row[1]}; asked for n={n}, "
             f"seed={seed} (use another --db to start a different sweep)"
         )
+
+
+def _check_settings(con: sqlite3.Connection, settings: dict[str, Any] | None) -> None:
+    """Record a sweep's evaluator settings, or check a resumed sweep's against them."""
+    if settings is None:
+        return
+    given = {str(k): json.dumps(v, sort_keys=True) for k, v in settings.items()}
+    held = dict(con.execute("SELECT name, value FROM settings").fetchall())
+    if not held:
+        if con.execute("SELECT COUNT(*) FROM designs").fetchone()[0]:
+            warnings.warn(
+                "this store was written before sweeps recorded their evaluator settings; "
+                f"recording {settings!r} for the rest of it (its earlier designs are not "
+                "checked against them)",
+                stacklevel=3,
+            )
+        con.executemany("INSERT INTO settings VALUES (?, ?)", sorted(given.items()))
+        con.commit()
+        return
+    differ = [
+        f"{name}={json.loads(held[name]) if name in held else None!r} in the store, "
+        f"{json.loads(given[name]) if name in given else None!r} asked for"
+        for name in sorted(set(held) | set(given))
+        if held.get(name) != given.get(name)
+    ]
+    if differ:
+        raise ConfigError(
+            "database holds a sweep evaluated with other settings: "
+            + "; ".join(differ)
+            + " (resume with the store's settings, or use another --db)"
+        )
+
+
+def stored_settings(db: str | Path) -> dict[str, Any]:
+    """The evaluator settings a store's sweep was started with (empty if none recorded)."""
+    con = _connect(db)
+    try:
+        return {k: json.loads(v) for k, v in con.execute("SELECT name, value FROM settings")}
+    finally:
+        con.close()
 
 
 def done_indices(db: str | Path) -> set[int]:
@@ -112,6 +157,7 @@ def run_sweep(
     address: str | None = None,
     progress: bool = True,
     on_result: Callable[[int], None] | None = None,
+    settings: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Evaluate the ``n`` designs of ``seed`` not yet in ``db``; persist each as it arrives.
 
@@ -123,6 +169,11 @@ def run_sweep(
         ``"local"`` (process pool of ``workers``) or ``"ray"``.
     on_result
         Called with the index after each design is stored (used to test interruption).
+    settings
+        What ``evaluate`` does, as JSON-serialisable values (the command line records the
+        architecture, ``valid_only``, ``retry_settled`` and whether ECMS runs at all). The
+        first run records them in the store; a resumed run with other settings raises
+        ``ConfigError`` naming each one that differs. None: not recorded or checked.
 
     Returns
     -------
@@ -136,6 +187,7 @@ def run_sweep(
     con = _connect(db)
     try:
         _check_sweep(con, n, seed)
+        _check_settings(con, settings)
         todo = [i for i in range(n) if i not in done_indices(db)]
         start = time.perf_counter()
         bar = _progress(len(todo), progress)

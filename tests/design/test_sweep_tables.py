@@ -14,6 +14,7 @@ import pytest
 from hevgym.cli import main
 from hevgym.design.space import NAMES
 from hevgym.design.sweep import (
+    done_indices,
     export_csv,
     export_parquet,
     import_csv,
@@ -22,6 +23,7 @@ from hevgym.design.sweep import (
     read_csv,
     read_parquet,
     run_sweep,
+    stored_settings,
 )
 from hevgym.errors import ConfigError, OptionalDependencyError
 
@@ -148,3 +150,49 @@ def test_a_shipped_table_without_the_speed_error_reads_it_as_null():
     shipped = Path(__file__).parents[2] / "docs/results/design/sweep_udds_hwfet_240.csv"
     table = read_csv(shipped)
     assert len(table["idx"]) == 240 and np.all(np.isnan(table["max_speed_error_mps"]))
+
+
+def test_a_sweep_resumes_only_with_the_settings_it_started_with(tmp_path):
+    db = tmp_path / "s.db"
+    settings = {"evaluator": "ecms", "architecture": "eecvt", "valid_only": False}
+
+    def stop_after_two(idx):
+        if len(done_indices(db)) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(6, 2, db, fake_ecms, workers=1, progress=False, on_result=stop_after_two,
+                  settings=settings)  # fmt: skip
+    assert stored_settings(db) == settings
+    other = {**settings, "valid_only": True, "architecture": "bp1"}
+    with pytest.raises(ConfigError) as info:
+        run_sweep(6, 2, db, fake_ecms, workers=1, progress=False, settings=other)
+    message = str(info.value)
+    assert "architecture='eecvt' in the store, 'bp1' asked for" in message
+    assert "valid_only=False in the store, True asked for" in message
+    assert "evaluator" not in message  # only what differs is named
+    with pytest.raises(ConfigError, match="retry_settled=None in the store, True asked for"):
+        run_sweep(6, 2, db, fake_ecms, workers=1, progress=False,
+                  settings={**settings, "retry_settled": True})  # fmt: skip
+    assert len(done_indices(db)) == 2  # nothing was evaluated under other settings
+    summary = run_sweep(6, 2, db, fake_ecms, workers=1, progress=False, settings=settings)
+    assert summary["n_new"] == 4 and summary["n_done"] == 6
+
+
+def test_a_store_without_recorded_settings_adopts_them_with_a_warning(tmp_path):
+    db = tmp_path / "s.db"
+    run_sweep(4, 0, db, fake_ecms, workers=1, progress=False)  # settings not recorded
+    assert stored_settings(db) == {}
+    with pytest.warns(UserWarning, match="before sweeps recorded their evaluator settings"):
+        run_sweep(4, 0, db, fake_ecms, workers=1, progress=False, settings={"evaluator": "x"})
+    assert stored_settings(db) == {"evaluator": "x"}
+
+
+def test_design_sweep_records_its_settings(tmp_path):
+    db = tmp_path / "s.db"
+    args = ["design", "sweep", "--n", "3", "--seed", "1", "--static", "--workers", "1",
+            "--db", str(db)]  # fmt: skip
+    assert main(args) == 0
+    assert stored_settings(db) == {"evaluator": "static"}
+    rc = main(["design", "sweep", "--n", "3", "--seed", "1", "--workers", "1", "--db", str(db)])
+    assert rc == 2  # the store's designs were evaluated without ECMS
