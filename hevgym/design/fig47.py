@@ -42,6 +42,7 @@ import numpy as np
 
 from hevgym.design.costs import combined_mpg, component_cost
 from hevgym.design.space import NAMES, from_unit, latin_hypercube, to_unit
+from hevgym.design.sweep import check_workers
 from hevgym.errors import ConfigError
 
 ARCHITECTURES = ("eecvt", "bp1", "bp2", "bp3", "bp4")
@@ -147,7 +148,7 @@ class EvalCache:
 
     def __init__(self, path: str | Path, workers: int = 2, timeout_s: float | None = None):
         self.path = Path(path)
-        self.workers = int(workers)
+        self.workers = check_workers(workers)
         self.timeout_s = timeout_s
         self._pool: ProcessPoolExecutor | None = None
         con = sqlite3.connect(self.path)

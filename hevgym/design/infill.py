@@ -54,7 +54,7 @@ from hevgym.design import surrogate as sg
 from hevgym.design.costs import combined_mpg, component_cost, deviation_penalty
 from hevgym.design.optimize import optimise
 from hevgym.design.space import NAMES, from_unit, to_unit
-from hevgym.design.sweep import balanced
+from hevgym.design.sweep import balanced, check_workers
 from hevgym.errors import ConfigError
 
 # Trust-region management (Conn, Gould and Toint, Trust-Region Methods, 2000, Ch. 6).
@@ -471,6 +471,8 @@ def _plain(v):
 def pool_map(workers: int) -> Callable:
     """A ``map_fn`` for :func:`run_infill` on a local process pool of ``workers``."""
     from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    workers = check_workers(workers)
 
     def map_fn(evaluate, designs):
         if workers <= 1:

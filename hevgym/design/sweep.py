@@ -72,6 +72,15 @@ def _connect(db: str | Path) -> sqlite3.Connection:
     return con
 
 
+def check_workers(workers: int) -> int:
+    """``workers`` as a process count, at least 1 (1: evaluate in this process)."""
+    if int(workers) != workers or workers < 1:
+        raise ConfigError(
+            f"workers={workers!r} must be an integer of at least 1 (1: in this process)"
+        )
+    return int(workers)
+
+
 def _check_sweep(con: sqlite3.Connection, n: int, seed: int) -> None:
     row = con.execute("SELECT n, seed FROM sweep WHERE key='main'").fetchone()
     if row is None:
@@ -183,6 +192,7 @@ def run_sweep(
     """
     if backend not in BACKENDS:
         raise ConfigError(f"backend={backend!r}; valid: {', '.join(BACKENDS)}")
+    check_workers(workers)
     designs = latin_hypercube(n, seed)
     con = _connect(db)
     try:

@@ -196,3 +196,16 @@ def test_design_sweep_records_its_settings(tmp_path):
     assert stored_settings(db) == {"evaluator": "static"}
     rc = main(["design", "sweep", "--n", "3", "--seed", "1", "--workers", "1", "--db", str(db)])
     assert rc == 2  # the store's designs were evaluated without ECMS
+
+
+def test_a_sweep_needs_at_least_one_worker(tmp_path):
+    for bad in (0, -2, 1.5):
+        with pytest.raises(ConfigError, match=f"workers={bad} must be an integer of at least 1"):
+            run_sweep(3, 0, tmp_path / "s.db", fake_ecms, workers=bad, progress=False)
+    from hevgym.design.fig47 import EvalCache
+    from hevgym.design.infill import pool_map
+
+    with pytest.raises(ConfigError, match="workers=0"):
+        EvalCache(tmp_path / "c.db", workers=0)
+    with pytest.raises(ConfigError, match="workers=0"):
+        pool_map(0)
