@@ -219,6 +219,45 @@ def test_tuning_runs_each_factor_exactly_once(monkeypatch):
     assert np.count_nonzero(close) == f.size  # each factor only matches itself
 
 
+def test_each_kind_of_tuning_failure_is_named(monkeypatch, pt, cycle_part):
+    """SOC_d that jumps across the band at s = 2.7 (exact runs stubbed): the bracket closes
+    on the jump, the error's kind is "jump", and each kind's message reads back as its kind
+    (scripts/retry_failures.py tallies stored errors by their text)."""
+    import baselines.ecms as ecms
+    from baselines.ecms import EcmsRun, TuningError
+    from scripts.retry_failures import error_kind
+
+    sl = cycle_part("udds", 0, 50)
+    n = sl.n_steps
+
+    def step_function(powertrain, tr, s, penalty, acts, soc0, *args):
+        end = soc0 + (0.01 if s[0] >= 2.7 else -0.01)
+        soc = np.linspace(soc0, end, n + 1)[:, None]
+        zeros = np.zeros((n, 1))
+        return EcmsRun(s, zeros, soc, zeros, zeros, 1, tr.v[:, None].copy())
+
+    monkeypatch.setattr(ecms, "_run_relaxation", step_function)
+    with pytest.raises(TuningError, match=r"SOC_d jumps from -0.01 to \+0.01") as info:
+        tune_equivalence(pt, sl, estimates="exact", max_iter=200, initial=(2.5, 2.9))
+    assert info.value.kind == "jump"
+    assert info.value.closest_factor == pytest.approx(2.7, rel=1e-9)
+    kinds = {"jump": str(info.value).replace(repr(sl.name), "'udds'")}
+    monkeypatch.undo()
+    with pytest.raises(TuningError) as info:
+        tune_equivalence(pt, sl, max_iter=1, initial=(1.0, 6.0), tol=1e-9)
+    kinds["max_iter"] = str(info.value).replace(repr(sl.name), "'udds'")
+    t = np.arange(601, dtype=float)
+    down = DriveCycle("hwfet", t, np.full(601, 20.0), np.full(601, -0.06))
+    with pytest.raises(TuningError) as info:
+        tune_equivalence(pt, down, max_iter=12)
+    kinds["one_sign"] = str(info.value)
+    assert {k: error_kind(m) for k, m in kinds.items()} == {
+        "jump": "jump (udds)",
+        "max_iter": "max_iter (udds)",
+        "one_sign": "one_sign (hwfet)",
+    }
+
+
 def test_exact_estimates_run_every_factor_exactly(monkeypatch, pt, cycle_part):
     import baselines.ecms as ecms
 
