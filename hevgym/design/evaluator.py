@@ -62,7 +62,7 @@ def ecms_mpg(
     "settled")``) before the next grid. One-sweep estimates mislead where the vehicle
     trails the trace (a sweep moves a speed error one step along a stretch behind it):
     their SOC_d can lie 0.08 from the exact run's, and the search chases a root that is not
-    there. Off by default: it changes no design the first search balances, but costs 1.5x
+    there. Off by default: it changes no design the first search balances, but costs 1.2-1.5x
     the CPU time on the designs it gives up on (docs/reproduction/ch4.md, "Designs ECMS
     cannot balance").
     """
