@@ -192,12 +192,10 @@ def test_reused_reference_steps_give_the_stepwise_decisions(cycle_part):
     np.testing.assert_array_equal(a.run.actions, b.run.actions)
 
 
-def test_tuning_runs_each_factor_exactly_once(monkeypatch):
-    # A design of the Chapter 4 sweep (240 designs, seed 0, #15) whose SOC_d jumps across
-    # the band on UDDS: its brackets close on a jump with both ends at one factor, and the
-    # exact run of that factor (the sequential run, whatever the warm start) is done once.
+@pytest.fixture
+def exact_factors(monkeypatch) -> list[float]:
+    """The factors of the exact runs a test makes, in order (``_run_relaxation`` recorded)."""
     import baselines.ecms as ecms
-    from hevgym.design.space import latin_hypercube, vehicle_for_design
 
     factors: list[float] = []
     run = ecms._run_relaxation
@@ -207,6 +205,16 @@ def test_tuning_runs_each_factor_exactly_once(monkeypatch):
         return run(powertrain, tr, s, *args)
 
     monkeypatch.setattr(ecms, "_run_relaxation", counted)
+    return factors
+
+
+def test_tuning_runs_each_factor_exactly_once(exact_factors):
+    # A design of the Chapter 4 sweep (240 designs, seed 0, #15) whose SOC_d jumps across
+    # the band on UDDS: its brackets close on a jump with both ends at one factor, and the
+    # exact run of that factor (the sequential run, whatever the warm start) is done once.
+    from hevgym.design.space import latin_hypercube, vehicle_for_design
+
+    factors = exact_factors
     design = EECVT(vehicle_for_design(latin_hypercube(240, 0)[15]))
     with pytest.raises(ConvergenceError):
         tune_equivalence(
@@ -258,21 +266,11 @@ def test_each_kind_of_tuning_failure_is_named(monkeypatch, pt, cycle_part):
     }
 
 
-def test_exact_estimates_run_every_factor_exactly(monkeypatch, pt, cycle_part):
-    import baselines.ecms as ecms
-
-    factors: list[float] = []
-    run = ecms._run_relaxation
-
-    def counted(powertrain, tr, s, *args):
-        factors.append(float(s[0]))
-        return run(powertrain, tr, s, *args)
-
-    monkeypatch.setattr(ecms, "_run_relaxation", counted)
+def test_exact_estimates_run_every_factor_exactly(exact_factors, pt, cycle_part):
     sl = cycle_part("udds", 0, 300)
     res = tune_equivalence(pt, sl, estimates="exact")
     assert abs(res.soc_deviation) <= 1e-3
-    assert sorted(factors) == sorted({f for f, _ in res.history})  # each once, all exact
+    assert sorted(exact_factors) == sorted({f for f, _ in res.history})  # each once, exact
     seq = run_ecms(pt, sl, res.equivalence, method="sequential")
     assert seq.soc_deviation[0] == pytest.approx(res.soc_deviation, abs=1e-12)
 
