@@ -102,9 +102,9 @@ def _check_settings(con: sqlite3.Connection, settings: dict[str, Any] | None) ->
     if not held:
         if con.execute("SELECT COUNT(*) FROM designs").fetchone()[0]:
             warnings.warn(
-                "this store was written before sweeps recorded their evaluator settings; "
-                f"recording {settings!r} for the rest of it (its earlier designs are not "
-                "checked against them)",
+                "this store holds designs but no evaluator settings (written before sweeps "
+                f"recorded them, or without settings); recording {settings!r} for the rest "
+                "of it (its earlier designs are not checked against them)",
                 stacklevel=3,
             )
         con.executemany("INSERT INTO settings VALUES (?, ?)", sorted(given.items()))

@@ -183,7 +183,7 @@ def test_a_store_without_recorded_settings_adopts_them_with_a_warning(tmp_path):
     db = tmp_path / "s.db"
     run_sweep(4, 0, db, fake_ecms, workers=1, progress=False)  # settings not recorded
     assert stored_settings(db) == {}
-    with pytest.warns(UserWarning, match="before sweeps recorded their evaluator settings"):
+    with pytest.warns(UserWarning, match="holds designs but no evaluator settings"):
         run_sweep(4, 0, db, fake_ecms, workers=1, progress=False, settings={"evaluator": "x"})
     assert stored_settings(db) == {"evaluator": "x"}
 
