@@ -38,7 +38,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         if result["mpg_combined"] is None
         else -result["mpg_combined"] + args.alpha * result["j_c"]
     )
-    result.update(x=dict(zip(NAMES, x.tolist(), strict=True)), alpha=args.alpha)
+    result.update(
+        x=dict(zip(NAMES, x.tolist(), strict=True)),
+        alpha=args.alpha,
+        retry_settled=bool(args.retry_settled),
+    )
     for key in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "j"):
         v = result.get(key)
         print(f"{key:>14}: {'-' if v is None else f'{v:.3f}'}")

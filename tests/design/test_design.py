@@ -261,3 +261,4 @@ def test_retry_on_settled_estimates_balances_a_design_behind_the_trace(tmp_path)
     assert 40.0 < result["mpg_udds"] < 70.0 and 40.0 < result["mpg_hwfet"] < 70.0
     assert "trace_following" in result["violations"] and not result["feasible"]
     assert result["max_speed_error_mps"] > 0.5
+    assert result["retry_settled"] is True  # the JSON says how it was evaluated
