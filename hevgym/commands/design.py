@@ -265,7 +265,16 @@ def _infill(args: argparse.Namespace) -> int:
     from hevgym.design.evaluator import evaluate_design
     from hevgym.design.infill import InfillSettings, pool_map, run_infill
     from hevgym.design.optimize import round_design
+    from hevgym.design.sweep import stored_settings
 
+    # The infill fits on the store's designs and writes its own there: both must be of the
+    # architecture it evaluates (stores written before settings were recorded say nothing).
+    held = stored_settings(args.db).get("architecture", args.architecture)
+    if held != args.architecture:
+        raise ConfigError(
+            f"{args.db}: its sweep evaluated architecture={held!r}; the infill was asked for "
+            f"architecture={args.architecture!r} (pass --architecture {held})"
+        )
     evaluate = functools.partial(evaluate_design, architecture=args.architecture)
     out = {"results": []}
     for alpha in _floats(args.alpha, name="alpha"):

@@ -239,3 +239,11 @@ def test_an_optimum_on_an_active_constraint_is_moved_just_inside_it():
     short[5] = 100.0  # V_b far below 0.45 T_Br
     assert not evaluate_static(short)["feasible"]
     assert _within_constraints(x, short) is x
+
+
+def test_design_infill_refuses_a_store_of_another_architecture(tmp_path):
+    db = tmp_path / "bp1.db"
+    run_sweep(20, 1, db, fake_ecms, workers=1, progress=False,
+              settings={"evaluator": "ecms", "architecture": "bp1"})  # fmt: skip
+    rc = main(["design", "infill", "--db", str(db), "--alpha", "1", "--workers", "1"])
+    assert rc == 2  # ConfigError: the store's designs are bp1's, the infill would be the EECVT's
