@@ -428,11 +428,13 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
     ------
     ConfigError
         If no source is given, or a source does not exist, is not a sweep database or
-        table, or holds no designs.
+        table, or holds no designs; or if stores whose sweeps recorded their settings
+        evaluated different architectures (their designs are not one powertrain's).
     """
     if not sources:
         raise ConfigError("load_table needs at least one sweep database or CSV")
     parts = []
+    architectures: dict[str, Any] = {}
     for k, src in enumerate(sources):
         path = Path(src)
         if not path.is_file():
@@ -446,8 +448,18 @@ def load_table(*sources: str | Path) -> dict[str, np.ndarray]:
         if len(part["idx"]) == 0:
             # An empty store (a sweep not yet run) is a mistake, not a source that adds nothing.
             raise ConfigError(f"sweep table {str(path)!r} holds no designs")
+        if read is load_results:
+            held = stored_settings(path).get("architecture")
+            if held is not None:
+                architectures[str(path)] = held
         part["source"] = np.full(len(part["idx"]), k, dtype=int)
         parts.append(part)
+    if len(set(architectures.values())) > 1:
+        raise ConfigError(
+            "the stores' sweeps evaluated different architectures ("
+            + ", ".join(f"{path}: {arch}" for path, arch in architectures.items())
+            + "); pool stores of one architecture"
+        )
     table = {key: np.concatenate([p[key] for p in parts]) for key in parts[0]}
     _, first = np.unique(table["x"], axis=0, return_index=True)
     keep = np.sort(first)

@@ -209,3 +209,15 @@ def test_a_sweep_needs_at_least_one_worker(tmp_path):
         EvalCache(tmp_path / "c.db", workers=0)
     with pytest.raises(ConfigError, match="workers=0"):
         pool_map(0)
+
+
+def test_stores_of_different_architectures_are_not_pooled(tmp_path):
+    a, b, c = tmp_path / "a.db", tmp_path / "b.db", tmp_path / "c.db"
+    run_sweep(5, 0, a, fake_ecms, workers=1, progress=False, settings={"architecture": "eecvt"})
+    run_sweep(5, 1, b, fake_ecms, workers=1, progress=False, settings={"architecture": "bp1"})
+    run_sweep(5, 2, c, fake_ecms, workers=1, progress=False)  # no settings recorded
+    assert len(load_table(a, c)["idx"]) == 10  # a store that says nothing pools with any
+    with pytest.raises(
+        ConfigError, match=r"different architectures \(.*a\.db: eecvt, .*b\.db: bp1\)"
+    ):
+        load_table(a, c, b)
