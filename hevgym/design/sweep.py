@@ -21,6 +21,7 @@ import csv
 import gzip
 import io
 import json
+import operator
 import sqlite3
 import time
 import warnings
@@ -74,11 +75,15 @@ def _connect(db: str | Path) -> sqlite3.Connection:
 
 def check_workers(workers: int) -> int:
     """``workers`` as a process count, at least 1 (1: evaluate in this process)."""
-    if int(workers) != workers or workers < 1:
+    try:
+        count = None if isinstance(workers, bool) else operator.index(workers)
+    except TypeError:
+        count = None
+    if count is None or count < 1:
         raise ConfigError(
             f"workers={workers!r} must be an integer of at least 1 (1: in this process)"
         )
-    return int(workers)
+    return count
 
 
 def _check_sweep(con: sqlite3.Connection, n: int, seed: int) -> None:

@@ -199,7 +199,7 @@ def test_design_sweep_records_its_settings(tmp_path):
 
 
 def test_a_sweep_needs_at_least_one_worker(tmp_path):
-    for bad in (0, -2, 1.5):
+    for bad in (0, -2, 1.5, None, True):
         with pytest.raises(ConfigError, match=f"workers={bad} must be an integer of at least 1"):
             run_sweep(3, 0, tmp_path / "s.db", fake_ecms, workers=bad, progress=False)
     from hevgym.design.fig47 import EvalCache
