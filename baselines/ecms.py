@@ -798,10 +798,10 @@ def tune_equivalence(
         the root. ``"sweep"`` (default): one relaxation sweep warm-started from the
         bracket's trajectories. ``"settled"``: that sweep followed by the better guess its
         decisions imply (:meth:`_Candidates.settled`: the SOC increments at their fixed
-        point, the stretches behind the trace stepped from the speed reached), much closer
-        to the exact run where the vehicle trails the trace, at the cost of that guess;
-        where the reference steps are not reused it is ``"sweep"``. ``"exact"``: every pass
-        runs its factors exactly.
+        point, the stretches behind the trace stepped from the speed reached), at the cost
+        of that guess; where the vehicle trails the trace the trajectories later passes
+        start from then stay much nearer the exact runs'. Where the reference steps are not
+        reused it is ``"sweep"``. ``"exact"``: every pass runs its factors exactly.
 
     Returns
     -------
