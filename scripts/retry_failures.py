@@ -72,10 +72,22 @@ def main(argv: list[str] | None = None) -> int:
             }
     tally: Counter = Counter()
     speed_errors = []
-    for stored, before, after in zip(errors[failed], outcomes[False], outcomes[True], strict=True):
+    newly = []  # the designs the retry balances
+    for k, stored, before, after in zip(
+        rows["idx"][failed], errors[failed], outcomes[False], outcomes[True], strict=True
+    ):
         if after["mpg_combined"] is not None:
             now = "balanced"
             speed_errors.append(after["max_speed_error_mps"])
+            newly.append(
+                {
+                    "idx": int(k),
+                    "mpg_combined": after["mpg_combined"],
+                    "max_speed_error_mps": after["max_speed_error_mps"],
+                    "feasible": after["feasible"],
+                    "violations": after["violations"],
+                }
+            )
         else:
             now = error_kind(after["error"])
         tally[f"{error_kind(stored)} -> {now}"] += 1
@@ -87,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
             min(speed_errors),
             max(speed_errors),
         ]
+        report["balanced: feasible"] = sum(bool(d["feasible"]) for d in newly)
+    report["balanced by the retry"] = newly
     print(json.dumps(report, indent=2))
     if args.json:
         with open(args.json, "w") as f:
