@@ -22,17 +22,13 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from hevgym.design.sweep import check_workers, load_table
-
-# Error messages of tune_equivalence by TuningError.kind (the stored tables hold the text).
-KINDS = {"keeps one sign": "one_sign", "jumps from": "jump", "did not reach": "max_iter"}
+from hevgym.design.sweep import check_workers, failure_kind, load_table
 
 
 def error_kind(message: str) -> str:
     """The TuningError kind an evaluator's error message reports, and its cycle."""
-    kind = next((k for text, k in KINDS.items() if text in message), "other")
     cycle = next((c for c in ("udds", "hwfet") if f"'{c}'" in message), "?")
-    return f"{kind} ({cycle})"
+    return f"{failure_kind(message)} ({cycle})"
 
 
 def timed(x: np.ndarray, retry_settled: bool) -> tuple[dict, float]:

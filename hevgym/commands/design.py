@@ -55,7 +55,13 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 def _sweep(args: argparse.Namespace) -> int:
     from hevgym.design.evaluator import evaluate_design, evaluate_static
-    from hevgym.design.sweep import export_csv, export_parquet, run_sweep
+    from hevgym.design.sweep import (
+        export_csv,
+        export_parquet,
+        load_results,
+        outcome_counts,
+        run_sweep,
+    )
 
     evaluate = (
         evaluate_static
@@ -81,9 +87,11 @@ def _sweep(args: argparse.Namespace) -> int:
         export_csv(args.db, args.csv)
     if args.parquet:
         export_parquet(args.db, args.parquet)
+    summary["outcomes"] = outcome_counts(load_results(args.db))
     print(
         f"designs stored: {summary['n_done']} (new {summary['n_new']}), "
-        f"{summary['designs_per_s']:.2f} designs/s, {summary['wall_s']:.1f} s"
+        f"{summary['designs_per_s']:.2f} designs/s, {summary['wall_s']:.1f} s; "
+        + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in summary["outcomes"].items())
     )
     write_json(args.json, summary)
     return 0

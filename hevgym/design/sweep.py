@@ -407,6 +407,35 @@ def balanced(table: dict[str, np.ndarray]) -> np.ndarray:
     return np.isfinite(table["mpg_udds"]) & np.isfinite(table["mpg_hwfet"])
 
 
+# The kinds of baselines.ecms.TuningError by the text of their messages: a store keeps the
+# message only.
+_FAILURE_TEXTS = (
+    ("keeps one sign", "one_sign"),
+    ("jumps from", "jump"),
+    ("did not reach", "max_iter"),
+)
+
+
+def failure_kind(error: str | None) -> str | None:
+    """What a stored design's ``error`` says: a ``TuningError`` kind (``"one_sign"``,
+    ``"jump"``, ``"max_iter"``), ``"other"`` for any other error, None for none."""
+    if not error:
+        return None
+    return next((kind for text, kind in _FAILURE_TEXTS if text in error), "other")
+
+
+def outcome_counts(table: dict[str, np.ndarray]) -> dict[str, int]:
+    """How a sweep table's designs came out: ``balanced`` on both cycles, ``not_evaluated``
+    (no MPG and no error: a valid-only or static sweep skipped ECMS) and the failures by
+    :func:`failure_kind`."""
+    ok = balanced(table)
+    counts = {"balanced": int(ok.sum()), "not_evaluated": 0}
+    for error in table["error"][~ok]:
+        key = failure_kind(error) or "not_evaluated"
+        counts[key] = counts.get(key, 0) + 1
+    return counts
+
+
 def source_counts(
     table: dict[str, np.ndarray], names: list[str] | tuple[str, ...], **masks: np.ndarray
 ) -> list[dict[str, Any]]:

@@ -233,6 +233,7 @@ def test_each_kind_of_tuning_failure_is_named(monkeypatch, pt, cycle_part):
     (scripts/retry_failures.py tallies stored errors by their text)."""
     import baselines.ecms as ecms
     from baselines.ecms import EcmsRun, TuningError
+    from hevgym.design.sweep import failure_kind
     from scripts.retry_failures import error_kind
 
     sl = cycle_part("udds", 0, 50)
@@ -259,6 +260,7 @@ def test_each_kind_of_tuning_failure_is_named(monkeypatch, pt, cycle_part):
     with pytest.raises(TuningError) as info:
         tune_equivalence(pt, down, max_iter=12)
     kinds["one_sign"] = str(info.value)
+    assert {k: failure_kind(m) for k, m in kinds.items()} == {k: k for k in kinds}
     assert {k: error_kind(m) for k, m in kinds.items()} == {
         "jump": "jump (udds)",
         "max_iter": "max_iter (udds)",

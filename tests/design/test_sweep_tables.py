@@ -20,6 +20,7 @@ from hevgym.design.sweep import (
     import_csv,
     load_results,
     load_table,
+    outcome_counts,
     read_csv,
     read_parquet,
     run_sweep,
@@ -221,3 +222,18 @@ def test_stores_of_different_architectures_are_not_pooled(tmp_path):
         ConfigError, match=r"different architectures \(.*a\.db: eecvt, .*b\.db: bp1\)"
     ):
         load_table(a, c, b)
+
+
+def test_outcomes_count_every_design_once(tmp_path):
+    db = tmp_path / "s.db"
+    run_sweep(40, 3, db, fake_ecms, workers=1, progress=False)
+    table = load_results(db)
+    counts = outcome_counts(table)
+    failed = int(np.sum(np.isnan(table["mpg_udds"])))
+    assert failed > 0  # fake_ecms fails small packs with an error of no TuningError kind
+    assert counts == {"balanced": 40 - failed, "not_evaluated": 0, "other": failed}
+    out = tmp_path / "static.json"
+    rc = main(["design", "sweep", "--n", "5", "--seed", "1", "--static", "--workers", "1",
+               "--db", str(tmp_path / "static.db"), "--json", str(out)])  # fmt: skip
+    assert rc == 0
+    assert json.loads(out.read_text())["outcomes"] == {"balanced": 0, "not_evaluated": 5}
