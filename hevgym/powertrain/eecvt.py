@@ -621,7 +621,7 @@ class EECVT:
             if _ripple_load_w is None:  # resolve again inside the narrowed window
                 return self.step(
                     demand, soc, engine_on, engine_speed_rad_s, engine_torque_nm, dt_s,
-                    _ripple_load_w=self._ripple_load(on, pack, p_bus_plain, p_bus, batt),
+                    _ripple_load_w=self._ripple_load(on, soc, pack, p_bus_plain, p_bus, batt),
                 )  # fmt: skip
             if np.ndim(flags):
                 flags = flags | np.where(beyond, RIPPLE_BEYOND_PACK, 0)
@@ -655,8 +655,7 @@ class EECVT:
 
     # --- internals --------------------------------------------------------------------------
 
-    @staticmethod
-    def _ripple_load(on, pack, p_bus_plain, p_bus, batt):
+    def _ripple_load(self, on, soc, pack, p_bus_plain, p_bus, batt):
         """How far the ripple's mean loss narrows the battery window: (discharge, charge) [W].
 
         The window's limits are currents (BMS, SOC window) turned into terminal powers. The
@@ -667,7 +666,8 @@ class EECVT:
         engine does not fire.
         """
         i_m = batt.current_a
-        r_m = ops.where(i_m >= 0.0, pack.discharge_resistance_ohm, pack.charge_resistance_ohm)
+        # (The current has the sign of the power it carries: it picks the resistance.)
+        r_m = battery_model.resistance_ohm(self.vehicle.battery, soc, i_m, pack)
         p_equiv = pack.ocv_v * i_m - r_m * (i_m * i_m)
         return (
             ops.where(on, ops.maximum(p_equiv - p_bus_plain, 0.0), 0.0),
