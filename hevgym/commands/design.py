@@ -63,16 +63,10 @@ def _sweep(args: argparse.Namespace) -> int:
         run_sweep,
     )
 
-    evaluate = (
-        evaluate_static
-        if args.static
-        else functools.partial(
-            evaluate_design,
-            architecture=args.architecture,
-            valid_only=args.valid_only,
-            retry_settled=args.retry_settled,
-        )
-    )
+    settings = _sweep_settings(args)
+    # The store records exactly what the evaluator is given (its keywords but "evaluator").
+    keywords = {k: v for k, v in settings.items() if k != "evaluator"}
+    evaluate = evaluate_static if args.static else functools.partial(evaluate_design, **keywords)
     summary = run_sweep(
         args.n,
         args.seed,
@@ -81,7 +75,7 @@ def _sweep(args: argparse.Namespace) -> int:
         backend=args.backend,
         workers=args.workers,
         address=args.address,
-        settings=_sweep_settings(args),
+        settings=settings,
     )
     if args.csv:
         export_csv(args.db, args.csv)
@@ -98,7 +92,8 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _sweep_settings(args: argparse.Namespace) -> dict[str, object]:
-    """What a sweep's evaluator does, recorded in its store (see ``run_sweep``)."""
+    """What a sweep's evaluator does, recorded in its store (see ``run_sweep``): which
+    evaluator, and for ECMS the keywords :func:`evaluate_design` takes."""
     if args.static:
         return {"evaluator": "static"}
     return {
