@@ -731,10 +731,20 @@ class TuningError(ConvergenceError):
     passes ran out first).
     """
 
+    # Words each kind's message (raised by tune_equivalence) holds and no other does.
+    _KIND_WORDS = (("keeps one sign", "one_sign"), ("jumps from", "jump"),
+                   ("did not reach", "max_iter"))  # fmt: skip
+
     def __init__(self, closest_factor: float | None, message: str, kind: str) -> None:
         super().__init__(message)
         self.closest_factor = closest_factor
         self.kind = kind
+
+    @classmethod
+    def kind_of(cls, message: str) -> str | None:
+        """The kind a ``TuningError``'s message reports (None for another message): what
+        a sweep store, which keeps the message only, can tell again."""
+        return next((kind for words, kind in cls._KIND_WORDS if words in message), None)
 
 
 @dataclass(frozen=True)

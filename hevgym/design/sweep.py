@@ -407,21 +407,15 @@ def balanced(table: dict[str, np.ndarray]) -> np.ndarray:
     return np.isfinite(table["mpg_udds"]) & np.isfinite(table["mpg_hwfet"])
 
 
-# The kinds of baselines.ecms.TuningError by the text of their messages: a store keeps the
-# message only.
-_FAILURE_TEXTS = (
-    ("keeps one sign", "one_sign"),
-    ("jumps from", "jump"),
-    ("did not reach", "max_iter"),
-)
-
-
 def failure_kind(error: str | None) -> str | None:
     """What a stored design's ``error`` says: a ``TuningError`` kind (``"one_sign"``,
-    ``"jump"``, ``"max_iter"``), ``"other"`` for any other error, None for none."""
+    ``"jump"``, ``"max_iter"``; :meth:`baselines.ecms.TuningError.kind_of`), ``"other"``
+    for any other error, None for none."""
     if not error:
         return None
-    return next((kind for text, kind in _FAILURE_TEXTS if text in error), "other")
+    from baselines.ecms import TuningError
+
+    return TuningError.kind_of(error) or "other"
 
 
 def outcome_counts(table: dict[str, np.ndarray]) -> dict[str, int]:
