@@ -560,9 +560,7 @@ class EECVT:
         if engine_off:
             w_e = t_e = 0.0
         else:
-            w_e = ops.where(on, ops.clip(w_cmd, eng.idle_speed_rad_s, eng.max_speed_rad_s), 0.0)
-            t_wot = engine_model.wot_torque_nm(eng, w_e)
-            t_e = ops.where(on, ops.clip(t_cmd, 0.0, t_wot), 0.0)
+            w_e, t_wot, t_e = self._engine_envelope(on, w_cmd, t_cmd)
             clipped = on & ((abs(w_e - w_cmd) > 1e-9) | (abs(t_e - t_cmd) > 1e-9))
             flags |= ops.where(clipped, ENGINE_CLIPPED, 0)
 
@@ -653,7 +651,43 @@ class EECVT:
         fields[5], fields[25] = on, flags  # already of the full shape
         return StepResult._make(fields)
 
+    def unmet_torque(
+        self,
+        demand: Demand,
+        soc: np.ndarray,
+        engine_on: np.ndarray,
+        engine_speed_rad_s: np.ndarray,
+        engine_torque_nm: np.ndarray,
+        dt_s: np.ndarray,
+    ) -> np.ndarray:
+        """Shaft torque the powertrain cannot supply for ``demand`` [N m] (batches only).
+
+        The demand's shaft torque less what machine B, the engine and the brakes give once
+        every limit applies (the engine's and A's envelopes, B's bounds, the battery window
+        at ``soc``): within round-off of zero where the demand is within reach, positive
+        where it is not. It is the test :meth:`step`'s shortfall resolution makes at each
+        speed it tries, so where a step falls short it is within round-off of zero at the
+        speed reached and positive at any higher end speed (the demand's shaft torque rises
+        with the end speed far faster than the limits move: the contraction that resolution
+        relies on). The arguments are those of :meth:`step`.
+        """
+        on = np.asarray(engine_on, dtype=bool)
+        w_e, _, t_e = self._engine_envelope(
+            on, np.asarray(engine_speed_rad_s, dtype=float), np.asarray(engine_torque_nm, float)
+        )
+        p_dis, p_chg, _ = self.battery_window(np.asarray(soc, dtype=float), np.asarray(dt_s))
+        _, _, t_b, t_brk, t_e, *_ = self._resolve(demand, w_e, t_e, p_dis, p_chg)
+        return demand.shaft_torque_nm - (t_b + t_e - t_brk)
+
     # --- internals --------------------------------------------------------------------------
+
+    def _engine_envelope(self, on, w_cmd, t_cmd):
+        """The commanded engine point within the engine's envelope (Eq. 5.3): ``(speed,
+        WOT torque there, torque)``; zero where the engine is off."""
+        eng = self.vehicle.engine
+        w_e = ops.where(on, ops.clip(w_cmd, eng.idle_speed_rad_s, eng.max_speed_rad_s), 0.0)
+        t_wot = engine_model.wot_torque_nm(eng, w_e)
+        return w_e, t_wot, ops.where(on, ops.clip(t_cmd, 0.0, t_wot), 0.0)
 
     def _ripple_load(self, on, soc, pack, p_bus_plain, p_bus, batt):
         """How far the ripple's mean loss narrows the battery window: (discharge, charge) [W].

@@ -188,6 +188,40 @@ def test_shortfall_gives_positive_speed_error_and_ledger_closes():
     assert frac.max() < 1e-9
 
 
+def test_unmet_torque_is_zero_within_reach_and_positive_beyond_the_speed_reached():
+    """EECVT.unmet_torque is the shortfall resolution's own test: within round-off of zero at
+    the speed a short step reaches and at any demand within reach, positive at the trace's
+    demand of a short step and at every speed above the one it reaches."""
+    from hevgym.design.space import latin_hypercube, vehicle_for_design
+
+    rng = np.random.default_rng(3)
+    pt = EECVT(vehicle_for_design(latin_hypercube(240, 0)[3]))
+    n = 4000
+    v0 = rng.uniform(0.0, 25.0, n)
+    v1 = np.maximum(v0 + rng.uniform(-2.0, 3.5, n), 0.0)
+    soc = rng.uniform(0.45, 0.75, n)
+    act = rng.uniform(-1.0, 1.0, n)
+    on, w, t = pt.engine_command(act)
+    d = pt.demand(v0, v1, 1.0)
+    r = pt.step(d, soc, on, w, t, 1.0)
+    short = (r.flags & E.SHORTFALL) != 0
+    assert 200 < np.count_nonzero(short) < n - 200
+    unmet = pt.unmet_torque(d, soc, on, w, t, 1.0)
+    assert np.all(unmet[short] > 1e-6)
+    assert np.all(np.abs(unmet[~short]) <= 1e-6)
+    v0s, sos, ons, ws, ts = (x[short] for x in (v0, soc, on, w, t))
+    reached = pt.demand(v0s, r.speed_mps[short], 1.0)
+    at = pt.unmet_torque(reached, sos, ons, ws, ts, 1.0)
+    assert np.all(at <= 1e-6 * (1.0 + np.abs(reached.shaft_torque_nm)))
+    for dv in (1e-4, 1e-3, 1e-2, 0.1):
+        faster = np.minimum(r.speed_mps[short] + dv, v1[short])
+        beyond = faster > r.speed_mps[short]
+        df = pt.demand(v0s[beyond], faster[beyond], 1.0)
+        assert np.all(
+            pt.unmet_torque(df, sos[beyond], ons[beyond], ws[beyond], ts[beyond], 1.0) > 1e-6
+        )
+
+
 def test_battery_discharge_and_soc_window_limits_flagged():
     pt = EECVT(preset("sedan-ch3"))
     bp = pt.vehicle.battery
