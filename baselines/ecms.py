@@ -55,6 +55,7 @@ from typing import NamedTuple
 import numpy as np
 
 from baselines._common import (
+    SHORTFALL_PENALTY_G_PER_MPS,
     battery_fuel_equivalent_g,
     check_actions,
     cycle_demand,
@@ -105,6 +106,11 @@ _ESTIMATES = ("sweep", "settled", "exact")
 # A reference bus power this close to a battery limit [relative, W] is stepped exactly too.
 _WINDOW_MARGIN_REL = 1e-6
 _WINDOW_MARGIN_W = 1.0
+# A candidate short of the trace is excluded (see _Candidates._exclude_short) only where
+# the speed it would need to be a contender, less this margin [m/s], is out of reach by
+# more than the shortfall test of EECVT.step [N m].
+_SHORT_MARGIN_MPS = 1e-6
+_SHORT_UNMET_NM = 1e-6
 
 
 def _gather(result: StepResult, index: np.ndarray, shape: tuple[int, ...]) -> StepResult:
@@ -330,7 +336,9 @@ class _Candidates:
     vehicle trails the trace so the step's demand differs) is stepped exactly. So a sweep
     over these candidates gives the decisions, fuel and SOC of :meth:`EECVT.step` itself
     (the tests check it against direct steps) at a fraction of its cost: the reference
-    steps are computed once per cycle instead of once per sweep and factor.
+    steps are computed once per cycle instead of once per sweep and factor. Of the
+    candidates to be stepped exactly, those a lower bound of their cost shows cannot be
+    the choice are not stepped (:meth:`_cost_bound`, :meth:`_exclude_short`).
     """
 
     def __init__(self, pt: EECVT, tr: _Trace, acts: np.ndarray, soc_ref: float) -> None:
@@ -342,6 +350,7 @@ class _Candidates:
         # duplicates (see _distinct_commands).
         self.canon, self.distinct, inverse = _distinct_commands(self.on, self.w, self.t)
         self.is_canon = self.canon == np.arange(acts.size)
+        self.duplicates = np.flatnonzero(~self.is_canon)
         on_u, w_u, t_u = self.on[self.distinct], self.w[self.distinct], self.t[self.distinct]
         n, c = tr.v.size - 1, acts.size
         self.fuel = np.empty((n, c))
@@ -351,6 +360,7 @@ class _Candidates:
         self.infeas = np.empty((n, c))
         self.limited = np.empty((n, c), dtype=bool)
         self.boundable = np.empty((n, c), dtype=bool)
+        self.short = np.empty((n, c), dtype=bool)
         w_e = np.empty((n, c))
         chunk = max(1, _CHUNK_ELEMENTS // c)
         for lo in range(0, n, chunk):
@@ -363,6 +373,7 @@ class _Candidates:
             flags = r.flags[:, inverse]
             self.limited[sl] = (flags & _SOC_LIMITED) != 0
             self.boundable[sl] = (flags & (SHORTFALL | BATTERY_DISCHARGE_LIMIT)) == 0
+            self.short[sl] = (flags & SHORTFALL) != 0
             w_e[sl] = r.engine_speed_rad_s[:, inverse]
         # Lower bound of a limited candidate's fuel (see _rows): the Willans line at the
         # indicated efficiency of zero load, the highest at each speed (Eq. 4.12).
@@ -491,6 +502,48 @@ class _Candidates:
 
         return np.minimum(np.minimum(at(q_lo), at(q_hi)), at(np.clip(-c0, q_lo, q_hi)))
 
+    def _exclude_short(self, exact, cost, sl, weight, p_chg, best, soc, on_trace) -> None:
+        """Mark the candidates that fell short at the reference SOC and cannot be ECMS's
+        choice at ``soc`` as not stepped (``exact`` False, ``cost`` +inf), in place.
+
+        Such a candidate costs at least ``SHORTFALL_PENALTY_G_PER_MPS`` times its speed
+        error, plus its fuel (>= 0) and the battery's virtual fuel (its chemical energy is
+        at least its terminal energy, >= ``-p_chg dt``). So it cannot beat ``best`` (a
+        candidate known exactly) if it falls short by more than ``e`` with ``penalty e +
+        that bound = best``: if the demand of ending the step ``e`` below the trace is
+        out of its reach (:meth:`EECVT.unmet_torque` positive beyond round-off), the speed
+        it reaches is lower still. One resolution of the limits instead of the whole
+        shortfall resolution (about 15 of them).
+        """
+        # A duplicate command's candidate has its canonical one's values (see _rows): the
+        # test is made on the canonical ones and its outcome copied.
+        cand = exact & on_trace & self.short[sl, None, :] & np.isfinite(best)
+        cand &= (weight > 0.0)[..., None] & self.is_canon
+        k, f, j = np.nonzero(cand)
+        if not k.size:
+            return
+        pt, tr = self.pt, self.tr
+        ks = k + sl.start
+        floor = battery_fuel_equivalent_g(pt, -p_chg[k, f] * tr.dt, weight[k, f])
+        best_k = best[k, f, 0]
+        # The margin keeps the test clear of the round-off of the speed the step reaches.
+        e = (best_k - floor) / SHORTFALL_PENALTY_G_PER_MPS + _SHORT_MARGIN_MPS
+        v_test = tr.v[1:][ks] - e
+        keep = v_test > 0.0
+        if not np.any(keep):
+            return
+        k, f, j, ks, v_test = k[keep], f[keep], j[keep], ks[keep], v_test[keep]
+        d = pt.demand(tr.v[:-1][ks], v_test, tr.dt, tr.g[ks])
+        unmet = pt.unmet_torque(d, soc[k, f], self.on[j], self.w[j], self.t[j], tr.dt)
+        out = unmet > _SHORT_UNMET_NM + 1e-9 * (1.0 + np.abs(d.shaft_torque_nm))
+        k, f, j = k[out], f[out], j[out]
+        exact[k, f, j] = False
+        cost[k, f, j] = np.inf
+        for dup in self.duplicates:  # a few: the engine-off levels
+            of = j == self.canon[dup]
+            exact[k[of], f[of], dup] = False
+            cost[k[of], f[of], dup] = np.inf
+
     def _rows(self, sl: slice, s, penalty, soc, v0):
         """Decisions of steps ``sl`` from SOCs and start speeds (steps, factors).
 
@@ -533,6 +586,7 @@ class _Candidates:
             skip = lb > best_b + 1e-9 * np.abs(best_b) + 1e-9
             exact[kb[skip], fb[skip], jb[skip]] = False
             cost[kb[skip], fb[skip], jb[skip]] = np.inf
+        self._exclude_short(exact, cost, sl, weight, p_chg + m_chg, best, soc, on_trace)
         # A duplicate command's element has its canonical one's values throughout (the same
         # inputs everywhere above): only the canonical one is stepped, its cost copied.
         k, f, j = np.nonzero(exact & self.is_canon)

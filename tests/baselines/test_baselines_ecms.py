@@ -192,6 +192,54 @@ def test_reused_reference_steps_give_the_stepwise_decisions(cycle_part):
     np.testing.assert_array_equal(a.run.actions, b.run.actions)
 
 
+@pytest.mark.parametrize("penalty_g_per_mps", [None, 30.0])
+def test_short_candidates_are_excluded_only_where_they_cannot_be_chosen(
+    cycle_part, monkeypatch, penalty_g_per_mps
+):
+    """Candidates short of the trace at the reference SOC are not stepped where the speed
+    their cost would need is out of reach (EECVT.unmet_torque): on a design that often falls
+    short, thousands are excluded, each costs more than the best known candidate, and the
+    run is bit for bit the one that steps them. With the shortfall priced at 30 g per m/s
+    instead of 1e4, short candidates compete with those that follow the trace, so the
+    exclusion's bound is what keeps them."""
+    import baselines._common as common
+    import baselines.ecms as ecms
+    from hevgym.design.space import latin_hypercube, vehicle_for_design
+
+    if penalty_g_per_mps is not None:
+        monkeypatch.setattr(common, "SHORTFALL_PENALTY_G_PER_MPS", penalty_g_per_mps)
+        monkeypatch.setattr(ecms, "SHORTFALL_PENALTY_G_PER_MPS", penalty_g_per_mps)
+
+    pt = EECVT(vehicle_for_design(latin_hypercube(240, 0)[3]))
+    sl = cycle_part("udds", 0, 400)
+    s = np.array([2.4, 2.8, 3.3])
+    excluded = []
+    exclude = ecms._Candidates._exclude_short
+
+    def checked(self, exact, cost, rows, weight, p_chg, best, soc, on_trace):
+        before = exact.copy()
+        exclude(self, exact, cost, rows, weight, p_chg, best, soc, on_trace)
+        k, f, j = np.nonzero(before & ~exact)
+        excluded.append(k.size)
+        if k.size:  # each excluded candidate, stepped, costs more than the best known one
+            ks = k + rows.start
+            d = pt.demand(self.tr.v[ks], self.tr.v[ks + 1], self.tr.dt, self.tr.g[ks])
+            r = pt.step(d, soc[k, f], self.on[j], self.w[j], self.t[j], self.tr.dt)
+            exact_cost = r.fuel_g + ecms.battery_fuel_equivalent_g(
+                pt, r.energy_battery_j, weight[k, f]
+            )
+            exact_cost = exact_cost + ecms.infeasibility_g(r)
+            assert np.all(exact_cost > best[k, f, 0])
+
+    monkeypatch.setattr(ecms._Candidates, "_exclude_short", checked)
+    fast = run_ecms(pt, sl, s)
+    assert sum(excluded) > 1000
+    monkeypatch.setattr(ecms._Candidates, "_exclude_short", lambda self, *args: None)
+    full = run_ecms(pt, sl, s)
+    for name in ("actions", "soc", "fuel_g", "speed_error_mps", "speed_mps"):
+        np.testing.assert_array_equal(getattr(fast, name), getattr(full, name))
+
+
 @pytest.fixture
 def exact_factors(monkeypatch) -> list[float]:
     """The factors of the exact runs a test makes, in order (``_run_relaxation`` recorded)."""
