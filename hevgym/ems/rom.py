@@ -338,7 +338,8 @@ class SteadyState:
     stable : ndarray of bool
         All Floquet multipliers inside the unit circle.
     floquet_max_abs : ndarray
-        Largest Floquet-multiplier modulus [-].
+        Largest Floquet-multiplier modulus per forcing period [-] (for a time-marched
+        period-2 orbit: the square root of its two-period multiplier).
     force_peak_to_peak : ndarray
         Peak-to-peak modal EM force with EMS coupling [m kg^1/2 s^-2].
     force_uncoupled_peak_to_peak : ndarray
@@ -560,7 +561,11 @@ def _variational_multiplier(rom: NonlinearROM, w: float, x: np.ndarray, hb: _Har
 def _time_march(rom: NonlinearROM, w: float, z0: np.ndarray, periods: int = 400):
     """Fallback: march Eq. (2.32) in ``tau`` until periodic (period 1 or 2) or pull-in.
 
-    Returns (tau, q over the last two periods, settled, pulled_in).
+    Returns (tau, q over the last two periods, settled, pulled_in, mu). ``mu`` is the
+    largest Floquet multiplier per forcing period of the orbit reached: the square root of
+    the largest multiplier modulus of its two-period monodromy, from the variational
+    equation marched along the orbit (exact for a period-1 orbit, the mean growth per
+    period for a period-2 one); NaN unless settled.
     """
     from scipy.integrate import solve_ivp
 
@@ -587,13 +592,43 @@ def _time_march(rom: NonlinearROM, w: float, z0: np.ndarray, periods: int = 400)
             t_eval=t0 + samples, events=pull_in,
         )  # fmt: skip
         if sol.status == 1:
-            return None, None, False, True
+            return None, None, False, True, math.nan
         z = sol.y[:, -1]
         history.append(z)
         scale = np.max(np.abs(sol.y[0])) + 1e-300
         if np.max(np.abs(history[-1] - history[-2])) < 1e-7 * scale * max(1.0, 1.0 / c):
-            return samples, sol.y[0], True, False
-    return samples, sol.y[0], False, False
+            t1 = t0 + 2 * two_pi
+            mono = _march_monodromy(rom, w, z, t1, t1 + 2 * two_pi)
+            return samples, sol.y[0], True, False, math.sqrt(mono)
+    return samples, sol.y[0], False, False, math.nan
+
+
+def _march_monodromy(rom: NonlinearROM, w: float, z0: np.ndarray, t0: float, t1: float):
+    """Largest multiplier modulus of the variational equation of Eq. (2.32) on [t0, t1].
+
+    The orbit and the two columns of the fundamental matrix are marched together in
+    ``tau``: ``Phi' = [[0, 1], [-(kappa - f'(q)/omega^2), -c]] Phi``, ``Phi(t0) = I``.
+    """
+    from scipy.integrate import solve_ivp
+
+    kappa = rom.k_rom / w**2
+    c = rom.c_rom / w
+    half_i2 = 0.5 * rom.current_a**2
+
+    def rhs(t, y):
+        i2 = half_i2 * (1.0 + np.cos(t))
+        p = kappa - rom.force_derivative(y[0], i2) / w**2
+        return [
+            y[1],
+            -c * y[1] - kappa * y[0] + rom.force(y[0], i2) / w**2,
+            y[3], -p * y[2] - c * y[3],
+            y[5], -p * y[4] - c * y[5],
+        ]  # fmt: skip
+
+    y0 = [z0[0], z0[1], 1.0, 0.0, 0.0, 1.0]
+    sol = solve_ivp(rhs, (t0, t1), y0, method="DOP853", rtol=1e-10, atol=1e-14)
+    m = sol.y[2:, -1]
+    return float(_periodic.max_abs_eig2(m[0], m[2], m[1], m[3]))
 
 
 def nonlinear_steady_state(
@@ -652,9 +687,9 @@ def nonlinear_steady_state(
             tau = grid
         elif fallback:
             z0 = np.array([tgrid[0] @ x, 0.0]) if ok else np.zeros(2)
-            tau, q_tm, good, pulled = _time_march(rom, w, z0)
+            tau, q_tm, good, pulled, mu_tm = _time_march(rom, w, z0)
             if good:
-                q, method, mu = q_tm, "time_march", min(mu, 1.0 - 1e-12)
+                q, method, mu = q_tm, "time_march", mu_tm
             else:
                 method = "pull_in" if pulled else "unstable"
         else:

@@ -108,6 +108,18 @@ def test_nonlinear_harmonic_balance_matches_time_march():
         assert st.peak_to_peak[0] == pytest.approx(ref, rel=1e-4)
 
 
+def test_time_marched_orbit_reports_its_measured_floquet_multiplier():
+    # Table 2.2 at 2 A, ratio 1.75: the harmonic-balance orbit is Floquet-unstable and the
+    # march settles on a period-2 (subharmonic) orbit. Its two-period multipliers form a
+    # complex pair, so Liouville fixes their modulus: exp(-2 pi c / omega) over two
+    # periods, i.e. exp(-pi c / omega) per forcing period.
+    rom = seed_nonlinear_rom(zeta=0.045, current_a=2.0)
+    w = 1.75 * rom.omega_n
+    st = nonlinear_steady_state(rom, w)
+    assert st.method == ("time_march",) and st.stable[0]
+    assert st.floquet_max_abs[0] == pytest.approx(np.exp(-np.pi * rom.c_rom / w), rel=1e-6)
+
+
 def test_nonlinear_force_amplifies_more_than_linearised():
     rom = seed_nonlinear_rom()
     r = np.linspace(0.5, 1.2, 141)
