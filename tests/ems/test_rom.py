@@ -136,6 +136,34 @@ def test_nonlinear_force_amplifies_more_than_linearised():
     assert np.all(np.isinf(nl.peak_to_peak[~nl.stable]))
 
 
+def test_pull_in_from_rest_beyond_the_band():
+    # Fig. 2.9's nonlinear ROM: at ratio 0.90 no bounded steady state exists; at 0.95 the
+    # continuation finds a stable bounded orbit, yet a start from rest at full current
+    # still pulls in (coexisting attractors, docs/reproduction/ch2.md); at 0.98 it does not.
+    rom = seed_nonlinear_rom()
+    st = sweep(rom, np.array([0.90, 0.95, 0.98]))
+    assert st.method == ("pull_in", "harmonic_balance", "harmonic_balance")
+    assert not st.stable[0] and st.stable[1] and st.floquet_max_abs[1] < 1.0
+
+    def pulls_in_from_rest(ratio: float) -> bool:
+        w = ratio * rom.omega_n
+
+        def rhs(t, z):
+            i2 = (rom.current_a * np.cos(0.5 * w * t)) ** 2
+            return [z[1], -rom.c_rom * z[1] - rom.k_rom * z[0] + rom.force(z[0], i2)]
+
+        def gap(t, z):
+            return 1.0 + rom.alpha * z[0] - 0.02
+
+        gap.terminal = True
+        sol = solve_ivp(rhs, (0.0, 60 * 2 * np.pi / w), [0.0, 0.0], method="DOP853",
+                        rtol=1e-9, atol=1e-15, events=gap)  # fmt: skip
+        return sol.status == 1
+
+    assert pulls_in_from_rest(0.95)
+    assert not pulls_in_from_rest(0.98)
+
+
 def test_linearisation_of_nonlinear_rom_reproduces_eq_2_27():
     alpha, gamma = alpha_gamma_from_linear(SEED_TABLE_2_2.a_f, SEED_TABLE_2_2.a_k)
     assert alpha < 0 < gamma
