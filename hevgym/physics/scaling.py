@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from hevgym.errors import check_range
 from hevgym.params import BatteryParams, MachineParams
 
 KAPPA_EMF = 0.45  # back-EMF at base speed / DC bus voltage
@@ -58,7 +59,33 @@ def scaled_machine(
     efficiency_penalty: float = 0.0,
     stator_rotates: bool = False,
 ) -> MachineParams:
-    """An SMPM machine of the given rating for a DC bus voltage (scaling laws above)."""
+    """An SMPM machine of the given rating for a DC bus voltage (scaling laws above).
+
+    Parameters
+    ----------
+    rated_power_w : float
+        Rated power [W], in [1e3, 1e6].
+    rated_torque_nm : float
+        Rated torque [N·m], in [5, 5000].
+    dc_voltage_v : float
+        DC bus voltage the winding is matched to [V], in [1, 1e4].
+    max_speed_rad_s : float
+        Maximum speed [rad/s], in [50, 3000]; raised to the base speed
+        ``rated_power_w / rated_torque_nm`` when below it.
+    efficiency_penalty : float
+        Eq. 3.22's ``eta_p`` [-].
+    stator_rotates : bool
+        True gives the stator an inertia (machine A's rotating stator).
+
+    Raises
+    ------
+    ConfigError
+        For an input outside its range (named), before any derived parameter is formed.
+    """
+    check_range("rated_power_w", rated_power_w, 1e3, 1e6)
+    check_range("rated_torque_nm", rated_torque_nm, 5.0, 5000.0)
+    check_range("dc_voltage_v", dc_voltage_v, 1.0, 1e4)
+    check_range("max_speed_rad_s", max_speed_rad_s, 50.0, 3000.0)
     base = rated_power_w / rated_torque_nm
     flux = KAPPA_EMF * dc_voltage_v / (0.5 * POLES * base)
     iq = rated_torque_nm / (0.75 * POLES * flux)
@@ -94,8 +121,26 @@ def scaled_battery(
     soc_min: float = 0.2,
     soc_max: float = 0.9,
 ) -> BatteryParams:
-    """A single series string of power cells with pack OCV ~ ``voltage_v`` at SOC 0.5."""
+    """A single series string of power cells with pack OCV ~ ``voltage_v`` at SOC 0.5.
+
+    Parameters
+    ----------
+    voltage_v : float
+        Pack voltage [V]: ``round(voltage_v / V_cell)`` cells, 1 to 2000, so ``voltage_v``
+        lies in ``[V_cell / 2, 2000 V_cell]`` with ``V_cell`` the cell OCV at SOC 0.5.
+    capacity_ah : float
+        Cell (and pack) capacity [Ah], in [0.1, 1000].
+    soc_min, soc_max : float
+        The pack's SOC window [-].
+
+    Raises
+    ------
+    ConfigError
+        For an input outside its range (named).
+    """
     v_cell = float(np.interp(0.5, CELL_SOC, CELL_OCV_V))
+    check_range("voltage_v", voltage_v, 0.5 * v_cell, 2000.0 * v_cell)
+    check_range("capacity_ah", capacity_ah, 0.1, 1000.0)
     cells = max(1, round(voltage_v / v_cell))
     r = CELL_SPECIFIC_RESISTANCE_OHM_AH / capacity_ah
     cell_mass = capacity_ah * v_cell / CELL_SPECIFIC_ENERGY_WH_PER_KG

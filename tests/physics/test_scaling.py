@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from hevgym.errors import ConfigError
 from hevgym.physics import battery, machine, scaling
 
 
@@ -44,3 +45,35 @@ def test_scaled_battery_voltage_and_limits():
         scaling.CELL_SPECIFIC_ENERGY_WH_PER_KG
     )
     assert float(battery.ocv_v(p, 0.5)) == pytest.approx(p.nominal_voltage_v)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"rated_torque_nm": 0.0}, "rated_torque_nm=0.0"),
+        ({"dc_voltage_v": 0.0}, "dc_voltage_v=0.0"),
+        ({"dc_voltage_v": -300.0}, "dc_voltage_v=-300.0"),
+        ({"dc_voltage_v": float("nan")}, "dc_voltage_v=nan"),
+        ({"max_speed_rad_s": -1.0}, "max_speed_rad_s=-1.0"),
+    ],
+)
+def test_scaled_machine_rejects_bad_inputs_by_name(kwargs, field):
+    args = {"rated_power_w": 50e3, "rated_torque_nm": 200.0, "dc_voltage_v": 300.0, **kwargs}
+    with pytest.raises(ConfigError, match=f"{field} is outside the valid range"):
+        scaling.scaled_machine(**args)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"voltage_v": -5.0}, "voltage_v=-5.0"),
+        ({"voltage_v": 0.0}, "voltage_v=0.0"),
+        ({"voltage_v": float("nan")}, "voltage_v=nan"),
+        ({"capacity_ah": 0.0}, "capacity_ah=0.0"),
+    ],
+)
+def test_scaled_battery_rejects_bad_inputs_by_name(kwargs, field):
+    # A negative or zero voltage used to give a one-cell pack without a word.
+    args = {"voltage_v": 330.0, "capacity_ah": 22.0, **kwargs}
+    with pytest.raises(ConfigError, match=f"{field} is outside the valid range"):
+        scaling.scaled_battery(**args)
