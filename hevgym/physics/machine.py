@@ -137,8 +137,13 @@ def torque_for_electrical_power(
     """Torque whose electrical power equals ``power_w`` at ``speed_rad_s`` [N·m].
 
     Inverts :func:`electrical_power_w` on the branch ``T omega >= 0`` when ``motoring`` is
-    true and ``T omega <= 0`` otherwise; both branches are quadratics in T. Where no torque
-    on the branch reaches ``power_w`` the branch's extreme (zero torque) is returned.
+    true and ``T omega <= 0`` otherwise; both branches are quadratics in T. On the
+    motoring branch the power rises from the zero-torque (damping) power ``d``: below it
+    zero torque is returned. On the generating branch the power falls from ``d`` to its
+    minimum at the maximum-regeneration torque ``|T| = |omega| (1 - eta_p) / (2 a)`` and
+    rises again (copper loss); the smaller-current root is returned, the
+    maximum-regeneration torque below the minimum, and zero torque above ``d`` (the
+    callers ask this branch only for powers at or below ``d``).
     Used to back a torque off until a battery power limit holds. ``coefficients`` is
     :func:`bus_power_coefficients` at ``speed_rad_s`` when the caller has them.
     """
