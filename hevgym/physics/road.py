@@ -1,9 +1,10 @@
 """Longitudinal road load and the final drive (Eq. 3.2-3.6, 4.8-4.9, 5.16).
 
 ``grade`` is rise over run (tan of the road angle theta), positive uphill. Rolling
-resistance acts only while the vehicle moves (a parked car needs no traction force), and
-uses ``cos(theta)`` of Eq. 5.16 (1 on the flat roads of Chapters 3-4). ``drag_reduction`` is
-D_R of Eq. 5.16-5.18 (0 for a vehicle driving alone).
+resistance acts only while the vehicle moves (a parked car needs no traction force),
+against the motion (it changes sign if the vehicle rolls back), and uses ``cos(theta)`` of
+Eq. 5.16 (1 on the flat roads of Chapters 3-4). ``drag_reduction`` is D_R of Eq. 5.16-5.18
+(0 for a vehicle driving alone).
 """
 
 from __future__ import annotations
@@ -38,8 +39,10 @@ def road_load(
     v = ops.as_float(speed_mps)
     m = ops.as_float(mass_kg)
     theta = np.arctan(ops.as_float(grade))
-    moving = v > 0.0
-    rolling = ops.where(moving, body.rolling_resistance_coefficient * m * GRAVITY_MPS2, 0.0)
+    # Rolling resistance opposes the motion: +f m g cos(theta) forward, the negative when the
+    # vehicle rolls back (a steep grade in the dynamic model), none at a standstill.
+    roll = body.rolling_resistance_coefficient * m * GRAVITY_MPS2
+    rolling = ops.where(v > 0.0, roll, ops.where(v < 0.0, -roll, 0.0))
     rolling = rolling * np.cos(theta)
     aero = (
         0.5

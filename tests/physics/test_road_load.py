@@ -34,6 +34,8 @@ def test_parked_vehicle_has_no_rolling_resistance_and_aero_opposes_motion():
     load = road.road_load(v.body, v.mass_kg, np.array([0.0, -2.0, 2.0]))
     assert load.rolling_n[0] == 0.0 and load.aero_n[0] == 0.0
     assert load.aero_n[1] == -load.aero_n[2] < 0.0
+    # Rolling resistance opposes the motion both ways (it was 0 when rolling back).
+    assert load.rolling_n[1] == -load.rolling_n[2] < 0.0
 
 
 def test_grade_force_and_rolling_cosine():
