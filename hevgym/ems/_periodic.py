@@ -132,6 +132,20 @@ def monodromy(p: np.ndarray, c: np.ndarray, steps: int):
     return m11[..., 0], m12[..., 0], m21[..., 0], m22[..., 0]
 
 
+#: Largest multiplier modulus still counted stable: 1 + this. Undamped (c = 0) systems
+#: have their stable multipliers on the unit circle (Liouville: mu_1 mu_2 = 1), where
+#: ``|mu| < 1`` would be decided by round-off; above it a solution grows.
+STABILITY_TOLERANCE = 1e-9
+
+
+def is_stable(max_abs_multiplier):
+    """True where no solution grows: ``max |mu| <= 1 + STABILITY_TOLERANCE``.
+
+    Asymptotically stable where ``c > 0`` (then ``max |mu| < 1``); bounded where ``c = 0``.
+    """
+    return np.asarray(max_abs_multiplier) <= 1.0 + STABILITY_TOLERANCE
+
+
 def max_abs_eig2(m11, m12, m21, m22) -> np.ndarray:
     """Largest eigenvalue modulus of 2 x 2 matrices given elementwise."""
     half_tr = 0.5 * (m11 + m22)

@@ -177,8 +177,9 @@ class StabilityChart:
 
     @property
     def stable(self) -> np.ndarray:
-        """Boolean grid, True where every multiplier lies inside the unit circle."""
-        return self.max_multiplier < 1.0
+        """Boolean grid, True where no solution grows (:func:`_periodic.is_stable`): every
+        multiplier inside the unit circle, or on it (to 1e-9) when ``c = 0``."""
+        return _periodic.is_stable(self.max_multiplier)
 
 
 def stability_chart(

@@ -336,7 +336,8 @@ class SteadyState:
     peak_to_peak : ndarray
         Peak-to-peak modal displacement [m kg^1/2]; ``inf`` where unstable.
     stable : ndarray of bool
-        All Floquet multipliers inside the unit circle.
+        No solution grows: all Floquet multipliers inside the unit circle (on it, to
+        1e-9, for an undamped ROM).
     floquet_max_abs : ndarray
         Largest Floquet-multiplier modulus per forcing period [-] (for a time-marched
         period-2 orbit: the square root of its two-period multiplier).
@@ -446,7 +447,7 @@ def linear_steady_state(
     r = (rom.f0s + rom.f0v * cos_g) * inv_w2
     x, mono = _periodic.affine_orbit(p, (rom.c_rom / w)[:, None], r, n)
     mu = _periodic.max_abs_eig2(*mono)
-    stable = mu < 1.0
+    stable = _periodic.is_stable(mu)
     tau = np.linspace(0.0, _periodic.TWO_PI, n + 1)
     cos_t = np.cos(tau)[None]
     ke = rom.k0 + rom.k1 * cos_t
@@ -596,7 +597,10 @@ def _time_march(rom: NonlinearROM, w: float, z0: np.ndarray, periods: int = 400)
         z = sol.y[:, -1]
         history.append(z)
         scale = np.max(np.abs(sol.y[0])) + 1e-300
-        if np.max(np.abs(history[-1] - history[-2])) < 1e-7 * scale * max(1.0, 1.0 / c):
+        # A lightly damped orbit settles slowly: relax the test by 1/c, but an undamped
+        # ROM (c = 0) has no attracting orbit to settle on, so keep it strict there.
+        slack = max(1.0, 1.0 / c) if c > 0 else 1.0
+        if np.max(np.abs(history[-1] - history[-2])) < 1e-7 * scale * slack:
             t1 = t0 + 2 * two_pi
             mono = _march_monodromy(rom, w, z, t1, t1 + 2 * two_pi)
             return samples, sol.y[0], True, False, math.sqrt(mono)
@@ -681,17 +685,18 @@ def nonlinear_steady_state(
             ok = tail < 1e-6
         guess = x if ok else None
         q = f = None
-        if ok and mu < 1.0:
+        if ok and _periodic.is_stable(mu):
             q = tgrid @ x
             method = "harmonic_balance"
             tau = grid
         elif fallback:
             z0 = np.array([tgrid[0] @ x, 0.0]) if ok else np.zeros(2)
             tau, q_tm, good, pulled, mu_tm = _time_march(rom, w, z0)
-            if good:
+            if good and _periodic.is_stable(mu_tm):
                 q, method, mu = q_tm, "time_march", mu_tm
-            else:
+            else:  # a march that "settled" on a non-attracting orbit found no steady state
                 method = "pull_in" if pulled else "unstable"
+                mu = mu_tm if good else mu
         else:
             method = "unstable"
         methods.append(method)

@@ -6,7 +6,9 @@ from scipy.optimize import brentq
 from hevgym.ems import (
     floquet_max_multiplier,
     mathieu_monodromy,
+    seed_linear_rom,
     stability_chart,
+    sweep,
     transition_curves,
     transition_stiffness,
 )
@@ -86,3 +88,24 @@ def test_chart_marks_the_first_tongue_unstable_and_lies_on_a_grid():
         stability_chart(c=-1.0)
     with pytest.raises(ConfigError):
         floquet_max_multiplier(0.3, 0.1, 0.05, steps=3)
+
+
+def test_undamped_stable_region_is_stable_not_decided_by_round_off():
+    # Between the first two tongues (delta = 1/4 +- eps/2, delta = 1 - eps^2/12) the
+    # undamped multipliers lie on the unit circle (mu_1 mu_2 = 1); round-off used to put
+    # about half of them a hair outside and mark them unstable.
+    chart = stability_chart(np.linspace(0.35, 0.9, 56), np.array([0.05, 0.1]), c=0.0)
+    assert chart.stable.all()
+    np.testing.assert_allclose(chart.max_multiplier, 1.0, atol=1e-12)
+    # Inside the first tongue the undamped solution grows.
+    assert not stability_chart(np.array([0.25]), np.array([0.1]), c=0.0).stable.any()
+
+
+def test_undamped_forced_response_is_the_analytic_one():
+    rom = seed_linear_rom(zeta=0.0, coupling=False)
+    # Away from ratios 1/n, where the free motion is periodic too and the orbit not unique.
+    r = np.array([0.6, 0.7, 0.8, 0.9, 1.1, 1.3, 1.5])
+    st = sweep(rom, r)
+    assert st.stable.all()
+    w = r * rom.omega_n
+    np.testing.assert_allclose(st.peak_to_peak, 2 * rom.f0v / np.abs(rom.k_rom - w**2), rtol=1e-5)
