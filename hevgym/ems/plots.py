@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hevgym.ems import _periodic
 from hevgym.ems.mathieu import StabilityChart, transition_curves
 from hevgym.ems.rom import SteadyState
 from hevgym.plotting import pyplot, save_figure
@@ -61,7 +62,10 @@ def plot_stability_chart(chart: StabilityChart, path: str | Path) -> Path:
     mu = np.log10(np.maximum(chart.max_multiplier, 1e-300))
     im = ax.pcolormesh(chart.delta, chart.eps, mu, shading="auto", cmap="RdBu_r",
                        vmin=-abs(mu).max(), vmax=abs(mu).max())  # fmt: skip
-    ax.contour(chart.delta, chart.eps, chart.max_multiplier, levels=[1.0], colors="k")
+    # The stability boundary at the level StabilityChart.stable uses: at c = 0 the stable
+    # multipliers sit on |mu| = 1 to round-off, and a contour at exactly 1 would trace it.
+    edge = 1.0 + _periodic.STABILITY_TOLERANCE
+    ax.contour(chart.delta, chart.eps, chart.max_multiplier, levels=[edge], colors="k")
     lo, hi = transition_curves(chart.eps, chart.c)
     ax.plot(lo, chart.eps, "y--", hi, chart.eps, "y--", lw=1.2)
     fig.colorbar(im, ax=ax, label="log10 max |Floquet multiplier|")
