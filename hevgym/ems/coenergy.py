@@ -154,7 +154,8 @@ def fit_alpha_gamma(q: np.ndarray, current_a: np.ndarray, coenergy: np.ndarray) 
     Parameters
     ----------
     q : ndarray, shape (n_q,)
-        Modal displacements [m kg^1/2], sorted.
+        Modal displacements [m kg^1/2], distinct (any order: sorted here, with the
+        columns of ``coenergy``, before the force is differenced).
     current_a : ndarray, shape (n_i,)
         Currents [A], non-zero.
     coenergy : ndarray, shape (n_i, n_q)
@@ -174,6 +175,10 @@ def fit_alpha_gamma(q: np.ndarray, current_a: np.ndarray, coenergy: np.ndarray) 
         raise ConfigError(f"coenergy must have shape (n_i, n_q)={(cur.size, q.size)}, n_q >= 2")
     if np.any(w <= 0) or np.any(cur == 0):
         raise ConfigError("coenergy must be positive and current_a non-zero")
+    order = np.argsort(q, kind="stable")
+    q, w = q[order], w[:, order]
+    if np.any(np.diff(q) <= 0) or not np.all(np.isfinite(q)):
+        raise ConfigError(f"q={q!r} must hold distinct finite modal displacements")
     for k, c in enumerate(cur):
         check_range(f"current_a[{k}]", abs(c), 1e-30, None)
     qq = np.broadcast_to(q, w.shape).ravel()

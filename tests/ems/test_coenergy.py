@@ -55,6 +55,21 @@ def test_regressions_recover_known_coefficients():
     assert got.force_rel_rms < 1e-2  # only the finite difference of the data errs
 
 
+def test_gap_fit_does_not_depend_on_the_order_of_q():
+    # The force error differences neighbouring q; shuffled q used to give 99 % "error".
+    cur = np.linspace(0.5, 2.5, 4)
+    truth = GapFit(alpha=-150.0, gamma=6e-4, coenergy_rel_rms=0, force_rel_rms=0)
+    q = np.linspace(-1e-3, 1e-3, 9)
+    w = truth.coenergy(q[None, :], cur[:, None])
+    ref = fit_alpha_gamma(q, cur, w)
+    k = np.array([4, 0, 8, 2, 6, 1, 7, 3, 5])
+    got = fit_alpha_gamma(q[k], cur, w[:, k])
+    assert got.force_rel_rms == pytest.approx(ref.force_rel_rms, rel=1e-12)
+    assert got.alpha == pytest.approx(ref.alpha, rel=1e-12)
+    with pytest.raises(ConfigError, match="distinct"):
+        fit_alpha_gamma(np.array([0.0, 1e-4, 1e-4]), cur, w[:, :3])
+
+
 @pytest.mark.parametrize(
     "kwargs", [{"n_modes": 0}, {"dq": -1.0}, {"dq": 0.0}, {"mixed": "forward"}]
 )
