@@ -438,9 +438,9 @@ def linear_steady_state(
     w = _omega_array(omega)
     kn = rom.k_rom - rom.k0
     rate = float(np.sqrt((kn + abs(rom.k1)) / w.min() ** 2) + rom.c_rom / w.min())
+    if steps is not None and (int(steps) != steps or steps < 8):
+        raise ConfigError(f"steps={steps!r} is outside the valid range [8, inf) (integer)")
     n = _periodic.choose_steps(rate) if steps is None else int(steps)
-    if n < 8:
-        raise ConfigError(f"steps={steps!r} is outside the valid range [8, inf)")
     cos_g = np.cos(_periodic.gauss_nodes(n))[None]  # (1, n, 2)
     inv_w2 = (1.0 / w**2)[:, None, None]
     p = (kn - rom.k1 * cos_g) * inv_w2  # Eq. (2.23)

@@ -183,3 +183,8 @@ def test_bad_inputs_raise():
         sweep(seed_linear_rom(), np.array([0.5, -1.0]))
     with pytest.raises(ConfigError):
         linear_steady_state(seed_linear_rom(), np.nan)
+    # a fractional step count was truncated without a word (10.7 -> 10 steps)
+    with pytest.raises(ConfigError, match=r"steps=10\.7 is outside the valid range"):
+        linear_steady_state(seed_linear_rom(), 500.0, steps=10.7)
+    with pytest.raises(ConfigError, match="steps=4 is outside the valid range"):
+        linear_steady_state(seed_linear_rom(), 500.0, steps=4)
