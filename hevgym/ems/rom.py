@@ -660,7 +660,7 @@ def nonlinear_steady_state(
     SteadyState
         ``method`` is ``"harmonic_balance"``, ``"time_march"``, ``"pull_in"`` (the march
         reached ``alpha q -> -1``: the gap closes, no bounded steady state) or
-        ``"unstable"`` (no periodic state found).
+        ``"unstable"`` (no attracting periodic state found).
     """
     w_all = _omega_array(omega)
     if int(harmonics) != harmonics or harmonics < 1:
