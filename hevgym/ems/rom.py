@@ -336,9 +336,11 @@ class SteadyState:
     peak_to_peak : ndarray
         Peak-to-peak modal displacement [m kg^1/2]; ``inf`` where unstable.
     stable : ndarray of bool
-        All Floquet multipliers inside the unit circle.
+        No solution grows: all Floquet multipliers inside the unit circle (on it, to
+        1e-9, for an undamped ROM).
     floquet_max_abs : ndarray
-        Largest Floquet-multiplier modulus [-].
+        Largest Floquet-multiplier modulus per forcing period [-] (for a time-marched
+        period-2 orbit: the square root of its two-period multiplier).
     force_peak_to_peak : ndarray
         Peak-to-peak modal EM force with EMS coupling [m kg^1/2 s^-2].
     force_uncoupled_peak_to_peak : ndarray
@@ -436,16 +438,16 @@ def linear_steady_state(
     w = _omega_array(omega)
     kn = rom.k_rom - rom.k0
     rate = float(np.sqrt((kn + abs(rom.k1)) / w.min() ** 2) + rom.c_rom / w.min())
+    if steps is not None and (int(steps) != steps or steps < 8):
+        raise ConfigError(f"steps={steps!r} is outside the valid range [8, inf) (integer)")
     n = _periodic.choose_steps(rate) if steps is None else int(steps)
-    if n < 8:
-        raise ConfigError(f"steps={steps!r} is outside the valid range [8, inf)")
     cos_g = np.cos(_periodic.gauss_nodes(n))[None]  # (1, n, 2)
     inv_w2 = (1.0 / w**2)[:, None, None]
     p = (kn - rom.k1 * cos_g) * inv_w2  # Eq. (2.23)
     r = (rom.f0s + rom.f0v * cos_g) * inv_w2
     x, mono = _periodic.affine_orbit(p, (rom.c_rom / w)[:, None], r, n)
     mu = _periodic.max_abs_eig2(*mono)
-    stable = mu < 1.0
+    stable = _periodic.is_stable(mu)
     tau = np.linspace(0.0, _periodic.TWO_PI, n + 1)
     cos_t = np.cos(tau)[None]
     ke = rom.k0 + rom.k1 * cos_t
@@ -560,7 +562,11 @@ def _variational_multiplier(rom: NonlinearROM, w: float, x: np.ndarray, hb: _Har
 def _time_march(rom: NonlinearROM, w: float, z0: np.ndarray, periods: int = 400):
     """Fallback: march Eq. (2.32) in ``tau`` until periodic (period 1 or 2) or pull-in.
 
-    Returns (tau, q over the last two periods, settled, pulled_in).
+    Returns (tau, q over the last two periods, settled, pulled_in, mu). ``mu`` is the
+    largest Floquet multiplier per forcing period of the orbit reached: the square root of
+    the largest multiplier modulus of its two-period monodromy, from the variational
+    equation marched along the orbit (exact for a period-1 orbit, the mean growth per
+    period for a period-2 one); NaN unless settled.
     """
     from scipy.integrate import solve_ivp
 
@@ -587,13 +593,46 @@ def _time_march(rom: NonlinearROM, w: float, z0: np.ndarray, periods: int = 400)
             t_eval=t0 + samples, events=pull_in,
         )  # fmt: skip
         if sol.status == 1:
-            return None, None, False, True
+            return None, None, False, True, math.nan
         z = sol.y[:, -1]
         history.append(z)
         scale = np.max(np.abs(sol.y[0])) + 1e-300
-        if np.max(np.abs(history[-1] - history[-2])) < 1e-7 * scale * max(1.0, 1.0 / c):
-            return samples, sol.y[0], True, False
-    return samples, sol.y[0], False, False
+        # A lightly damped orbit settles slowly: relax the test by 1/c, but an undamped
+        # ROM (c = 0) has no attracting orbit to settle on, so keep it strict there.
+        slack = max(1.0, 1.0 / c) if c > 0 else 1.0
+        if np.max(np.abs(history[-1] - history[-2])) < 1e-7 * scale * slack:
+            t1 = t0 + 2 * two_pi
+            mono = _march_monodromy(rom, w, z, t1, t1 + 2 * two_pi)
+            return samples, sol.y[0], True, False, math.sqrt(mono)
+    return samples, sol.y[0], False, False, math.nan
+
+
+def _march_monodromy(rom: NonlinearROM, w: float, z0: np.ndarray, t0: float, t1: float):
+    """Largest multiplier modulus of the variational equation of Eq. (2.32) on [t0, t1].
+
+    The orbit and the two columns of the fundamental matrix are marched together in
+    ``tau``: ``Phi' = [[0, 1], [-(kappa - f'(q)/omega^2), -c]] Phi``, ``Phi(t0) = I``.
+    """
+    from scipy.integrate import solve_ivp
+
+    kappa = rom.k_rom / w**2
+    c = rom.c_rom / w
+    half_i2 = 0.5 * rom.current_a**2
+
+    def rhs(t, y):
+        i2 = half_i2 * (1.0 + np.cos(t))
+        p = kappa - rom.force_derivative(y[0], i2) / w**2
+        return [
+            y[1],
+            -c * y[1] - kappa * y[0] + rom.force(y[0], i2) / w**2,
+            y[3], -p * y[2] - c * y[3],
+            y[5], -p * y[4] - c * y[5],
+        ]  # fmt: skip
+
+    y0 = [z0[0], z0[1], 1.0, 0.0, 0.0, 1.0]
+    sol = solve_ivp(rhs, (t0, t1), y0, method="DOP853", rtol=1e-10, atol=1e-14)
+    m = sol.y[2:, -1]
+    return float(_periodic.max_abs_eig2(m[0], m[2], m[1], m[3]))
 
 
 def nonlinear_steady_state(
@@ -621,7 +660,7 @@ def nonlinear_steady_state(
     SteadyState
         ``method`` is ``"harmonic_balance"``, ``"time_march"``, ``"pull_in"`` (the march
         reached ``alpha q -> -1``: the gap closes, no bounded steady state) or
-        ``"unstable"`` (no periodic state found).
+        ``"unstable"`` (no attracting periodic state found).
     """
     w_all = _omega_array(omega)
     if int(harmonics) != harmonics or harmonics < 1:
@@ -646,17 +685,18 @@ def nonlinear_steady_state(
             ok = tail < 1e-6
         guess = x if ok else None
         q = f = None
-        if ok and mu < 1.0:
+        if ok and _periodic.is_stable(mu):
             q = tgrid @ x
             method = "harmonic_balance"
             tau = grid
         elif fallback:
             z0 = np.array([tgrid[0] @ x, 0.0]) if ok else np.zeros(2)
-            tau, q_tm, good, pulled = _time_march(rom, w, z0)
-            if good:
-                q, method, mu = q_tm, "time_march", min(mu, 1.0 - 1e-12)
-            else:
+            tau, q_tm, good, pulled, mu_tm = _time_march(rom, w, z0)
+            if good and _periodic.is_stable(mu_tm):
+                q, method, mu = q_tm, "time_march", mu_tm
+            else:  # a march that "settled" on a non-attracting orbit found no steady state
                 method = "pull_in" if pulled else "unstable"
+                mu = mu_tm if good else mu
         else:
             method = "unstable"
         methods.append(method)

@@ -108,6 +108,18 @@ def test_nonlinear_harmonic_balance_matches_time_march():
         assert st.peak_to_peak[0] == pytest.approx(ref, rel=1e-4)
 
 
+def test_time_marched_orbit_reports_its_measured_floquet_multiplier():
+    # Table 2.2 at 2 A, ratio 1.75: the harmonic-balance orbit is Floquet-unstable and the
+    # march settles on a period-2 (subharmonic) orbit. Its two-period multipliers form a
+    # complex pair, so Liouville fixes their modulus: exp(-2 pi c / omega) over two
+    # periods, i.e. exp(-pi c / omega) per forcing period.
+    rom = seed_nonlinear_rom(zeta=0.045, current_a=2.0)
+    w = 1.75 * rom.omega_n
+    st = nonlinear_steady_state(rom, w)
+    assert st.method == ("time_march",) and st.stable[0]
+    assert st.floquet_max_abs[0] == pytest.approx(np.exp(-np.pi * rom.c_rom / w), rel=1e-6)
+
+
 def test_nonlinear_force_amplifies_more_than_linearised():
     rom = seed_nonlinear_rom()
     r = np.linspace(0.5, 1.2, 141)
@@ -122,6 +134,34 @@ def test_nonlinear_force_amplifies_more_than_linearised():
     # a pull-in band near resonance is reported, not hidden
     assert "pull_in" in nl.method
     assert np.all(np.isinf(nl.peak_to_peak[~nl.stable]))
+
+
+def test_pull_in_from_rest_beyond_the_band():
+    # Fig. 2.9's nonlinear ROM: at ratio 0.90 no bounded steady state exists; at 0.95 the
+    # continuation finds a stable bounded orbit, yet a start from rest at full current
+    # still pulls in (coexisting attractors, docs/reproduction/ch2.md); at 0.98 it does not.
+    rom = seed_nonlinear_rom()
+    st = sweep(rom, np.array([0.90, 0.95, 0.98]))
+    assert st.method == ("pull_in", "harmonic_balance", "harmonic_balance")
+    assert not st.stable[0] and st.stable[1] and st.floquet_max_abs[1] < 1.0
+
+    def pulls_in_from_rest(ratio: float) -> bool:
+        w = ratio * rom.omega_n
+
+        def rhs(t, z):
+            i2 = (rom.current_a * np.cos(0.5 * w * t)) ** 2
+            return [z[1], -rom.c_rom * z[1] - rom.k_rom * z[0] + rom.force(z[0], i2)]
+
+        def gap(t, z):
+            return 1.0 + rom.alpha * z[0] - 0.02
+
+        gap.terminal = True
+        sol = solve_ivp(rhs, (0.0, 60 * 2 * np.pi / w), [0.0, 0.0], method="DOP853",
+                        rtol=1e-9, atol=1e-15, events=gap)  # fmt: skip
+        return sol.status == 1
+
+    assert pulls_in_from_rest(0.95)
+    assert not pulls_in_from_rest(0.98)
 
 
 def test_linearisation_of_nonlinear_rom_reproduces_eq_2_27():
@@ -143,3 +183,8 @@ def test_bad_inputs_raise():
         sweep(seed_linear_rom(), np.array([0.5, -1.0]))
     with pytest.raises(ConfigError):
         linear_steady_state(seed_linear_rom(), np.nan)
+    # a fractional step count was truncated without a word (10.7 -> 10 steps)
+    with pytest.raises(ConfigError, match=r"steps=10\.7 is outside the valid range"):
+        linear_steady_state(seed_linear_rom(), 500.0, steps=10.7)
+    with pytest.raises(ConfigError, match="steps=4 is outside the valid range"):
+        linear_steady_state(seed_linear_rom(), 500.0, steps=4)
