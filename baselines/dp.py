@@ -23,8 +23,10 @@ Choices where the problem statement is silent (documented here and in
   1e-5 on the shipped cycles). A steeper slope (1e6 g per unit SOC was tried) makes the
   value function so steep near ``x0`` in the last steps that linear interpolation makes DP
   overshoot the target by a grid cell, costing 0.1-0.3 % fuel on a cycle (several % on a
-  short one). ``x0`` is a grid node, so the kink itself is interpolated exactly. The
-  reported fuel economy is SOC-corrected anyway.
+  short one). The target (``x0``, or ``soc_final_min`` when given) is a grid node, so the
+  kink itself is interpolated exactly (off a node it would be smeared over a cell and the
+  optimum would end up to a cell away from the target). The reported fuel economy is
+  SOC-corrected anyway.
 * **Infeasible transitions** cost a finite penalty, not +inf, so that interpolation never
   meets ``0 * inf``: a step that misses the trace costs
   :data:`~baselines._common.SHORTFALL_PENALTY_G_PER_MPS` per m/s of speed error (the SOC
@@ -69,17 +71,20 @@ OUT_OF_GRID_PENALTY_G = 1.0e6
 Stage = Callable[[int, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-def soc_grid(low: float, high: float, n_points: int, anchor: float) -> np.ndarray:
+def soc_grid(
+    low: float, high: float, n_points: int, anchor: float, name: str = "soc_initial"
+) -> np.ndarray:
     """Uniform grid of ``n_points`` SOCs over ``[low, high]`` shifted so ``anchor`` is a node.
 
     The spacing is ``(high - low) / (n_points - 1)``; the grid is translated by less than one
-    spacing so that the initial SOC is exactly a node, then clipped to ``[low, high]`` by
-    dropping the node that falls outside.
+    spacing so that ``anchor`` (:func:`solve_dp` passes the final-SOC target) is exactly a
+    node, then clipped to ``[low, high]`` by dropping the node that falls outside. ``name``
+    is the anchor's name in the error raised when it lies outside ``(low, high)``.
     """
     if int(n_points) != n_points or n_points < 3:
         raise ConfigError(f"n_soc={n_points!r} must be an integer >= 3")
     if not low < anchor < high:
-        raise ConfigError(f"soc_initial={anchor!r} must lie inside the SOC grid ({low}, {high})")
+        raise ConfigError(f"{name}={anchor!r} must lie inside the SOC grid ({low}, {high})")
     h = (high - low) / (n_points - 1)
     below = int(np.floor((anchor - low) / h + 1e-9))
     grid = anchor + h * (np.arange(n_points) - below)
@@ -335,13 +340,18 @@ def solve_dp(
         hi = min(bat.soc_max, soc0 + DEFAULT_SOC_SPAN)
     else:
         lo, hi = (float(x) for x in soc_range)
-    grid = soc_grid(lo, hi, n_soc, soc0)
+    if not lo <= soc0 <= hi:
+        raise ConfigError(f"soc_initial={soc0!r} must lie inside the SOC grid [{lo}, {hi}]")
+    target = soc0 if soc_final_min is None else float(soc_final_min)
+    # The target, where phi has its kink, is the node: a kink between nodes would be
+    # smeared over a cell and move the constraint up to the next node above it.
+    name = "soc_initial" if soc_final_min is None else "soc_final_min"
+    grid = soc_grid(lo, hi, n_soc, target, name)
     acts = action_grid(n_levels) if actions is None else check_actions(actions)
     planned = achievable_trace(powertrain, cycle, soc0) if plan_achievable else cycle
     d_all = cycle_demand(powertrain, planned)
     stage = _EecvtStage(powertrain, d_all, cycle.dt_s, acts)
     n = cycle.n_steps
-    target = soc0 if soc_final_min is None else float(soc_final_min)
     slope = (
         default_terminal_penalty_g_per_soc(powertrain.vehicle)
         if terminal_penalty_g_per_soc is None

@@ -173,3 +173,26 @@ def test_dp_is_charge_sustaining_and_follows_trace(pt, cycle_part):
     assert sol.terminal_penalty_g_per_soc > 1000.0  # 2 eta_d
     assert np.max(np.abs(sol.replay.speed_error_mps)) < 1e-9
     assert sol.n_controls == 41 and sol.n_soc == 201
+
+
+@pytest.mark.parametrize("cells", [-0.3, -0.9, 0.4])
+def test_final_soc_target_between_nodes_is_met(pt, cycle_part, cells):
+    """A ``soc_final_min`` off the initial SOC's grid is still the constraint DP meets.
+
+    The terminal cost's kink sits at the target; were the target not a node, interpolation
+    would smear the kink over a cell and the optimum would end up to a cell away from it
+    (a quarter cell above for -0.3, paying fuel for charge nobody asked for).
+    """
+    sl = cycle_part("udds", 160, 120)
+    h = 0.001
+    target = 0.55 + cells * h
+    sol = dp.solve_dp(pt, sl, 0.55, n_soc=201, soc_range=(0.45, 0.65), soc_final_min=target)
+    assert abs(sol.soc_final - target) < 0.05 * h
+
+
+def test_targets_outside_the_grid_are_named(pt, cycle_part):
+    sl = cycle_part("udds", 160, 5)
+    with pytest.raises(ConfigError, match=r"soc_final_min=0\.7"):
+        dp.solve_dp(pt, sl, 0.55, n_soc=21, soc_range=(0.5, 0.6), soc_final_min=0.7)
+    with pytest.raises(ConfigError, match=r"soc_initial=0\.65"):
+        dp.solve_dp(pt, sl, 0.65, n_soc=21, soc_range=(0.5, 0.6), soc_final_min=0.55)
