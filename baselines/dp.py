@@ -59,7 +59,7 @@ from baselines._common import (
     infeasibility_g,
 )
 from hevgym.cycles import DriveCycle
-from hevgym.errors import ConfigError
+from hevgym.errors import ConfigError, check_range
 from hevgym.powertrain.eecvt import EECVT, Demand
 
 DEFAULT_SOC_POINTS = 501
@@ -321,25 +321,36 @@ def solve_dp(
         SOC grid span; default ``SOC_0 -+ DEFAULT_SOC_SPAN`` (0.1) clipped to the battery
         window ``[soc_min, soc_max]``. A charge-sustaining optimum of the shipped cycles
         swings by less than 0.04; :attr:`DPSolution.touches_grid_edge` tells when a
-        trajectory reached the span's edge (then widen it).
+        trajectory reached the span's edge (then widen it). A span given must lie inside
+        the battery window and contain ``soc_initial`` and the final-SOC target.
     plan_achievable
         Plan on the speeds the vehicle can reach (:func:`achievable_trace`) rather than on
         the trace itself; identical where the trace can be followed.
     soc_final_min
         The final-SOC constraint ``SOC_N >= soc_final_min``; default ``soc_initial``
         (Eq. 4.6). Another value compares DP with a policy at the policy's own final SOC.
+    terminal_penalty_g_per_soc
+        Slope ``K`` [g per unit SOC] of the final-SOC penalty (> 0); default
+        :func:`default_terminal_penalty_g_per_soc` (see the module notes).
 
     Returns
     -------
     DPSolution
+
+    Raises
+    ------
+    ConfigError
+        For an SOC outside the battery window or the grid, a bad span, grid size, control
+        set or penalty slope (the message names the argument, its value and its range).
     """
     bat = powertrain.vehicle.battery
     soc0 = powertrain.vehicle.soc_initial if soc_initial is None else float(soc_initial)
+    check_range("soc_initial", soc0, bat.soc_min, bat.soc_max)
     if soc_range is None:
         lo = max(bat.soc_min, soc0 - DEFAULT_SOC_SPAN)
         hi = min(bat.soc_max, soc0 + DEFAULT_SOC_SPAN)
     else:
-        lo, hi = (float(x) for x in soc_range)
+        lo, hi = _check_soc_range(soc_range, bat.soc_min, bat.soc_max)
     if not lo <= soc0 <= hi:
         raise ConfigError(f"soc_initial={soc0!r} must lie inside the SOC grid [{lo}, {hi}]")
     target = soc0 if soc_final_min is None else float(soc_final_min)
@@ -352,14 +363,32 @@ def solve_dp(
     d_all = cycle_demand(powertrain, planned)
     stage = _EecvtStage(powertrain, d_all, cycle.dt_s, acts)
     n = cycle.n_steps
-    slope = (
-        default_terminal_penalty_g_per_soc(powertrain.vehicle)
-        if terminal_penalty_g_per_soc is None
-        else float(terminal_penalty_g_per_soc)
-    )
+    if terminal_penalty_g_per_soc is None:
+        slope = default_terminal_penalty_g_per_soc(powertrain.vehicle)
+    else:  # a slope <= 0 would reward ending below the target
+        slope = float(terminal_penalty_g_per_soc)
+        if not 0.0 < slope < np.inf:
+            raise ConfigError(
+                f"terminal_penalty_g_per_soc={terminal_penalty_g_per_soc!r} must be a "
+                "finite number > 0 [g per unit SOC]"
+            )
     values, _ = bellman(stage, grid, n, terminal_cost(grid, target, slope))
     replayed = _forward(stage, grid, values, soc0, n)
     return DPSolution(grid, values, acts, replayed, soc0, slope, planned)
+
+
+def _check_soc_range(soc_range, soc_min: float, soc_max: float) -> tuple[float, float]:
+    """``(low, high)`` of a DP grid span, inside the battery window ``[soc_min, soc_max]``."""
+    try:
+        lo, hi = (float(x) for x in soc_range)
+    except (TypeError, ValueError):
+        raise ConfigError(f"soc_range={soc_range!r} must be a pair (low, high)") from None
+    if not soc_min <= lo < hi <= soc_max:
+        raise ConfigError(
+            f"soc_range={soc_range!r} must satisfy {soc_min:g} <= low < high <= {soc_max:g} "
+            "(the battery's SOC window)"
+        )
+    return lo, hi
 
 
 def _forward(stage: _EecvtStage, grid, values, soc0: float, n: int) -> Replay:

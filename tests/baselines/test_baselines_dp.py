@@ -196,3 +196,23 @@ def test_targets_outside_the_grid_are_named(pt, cycle_part):
         dp.solve_dp(pt, sl, 0.55, n_soc=21, soc_range=(0.5, 0.6), soc_final_min=0.7)
     with pytest.raises(ConfigError, match=r"soc_initial=0\.65"):
         dp.solve_dp(pt, sl, 0.65, n_soc=21, soc_range=(0.5, 0.6), soc_final_min=0.55)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"terminal_penalty_g_per_soc": -1.0}, "terminal_penalty_g_per_soc=-1.0"),
+        ({"terminal_penalty_g_per_soc": float("nan")}, "terminal_penalty_g_per_soc=nan"),
+        ({"soc_range": (0.0, 1.0)}, r"soc_range=\(0\.0, 1\.0\).*0\.2 <= low < high <= 0\.9"),
+        ({"soc_range": (0.6, 0.5)}, r"soc_range=\(0\.6, 0\.5\)"),
+        ({"soc_range": 0.5}, "soc_range=0.5 must be a pair"),
+        ({"soc_initial": 0.95, "soc_range": (0.5, 0.9)}, r"soc_initial=0\.95.*\[0\.2, 0\.9\]"),
+    ],
+)
+def test_bad_inputs_are_refused_by_name(pt, cycle_part, kwargs, match):
+    """A negative or NaN penalty slope would make DP drain the battery; a span or initial
+    SOC outside the battery window would plan on states the battery cannot have."""
+    sl = cycle_part("udds", 160, 5)
+    kwargs = {"soc_initial": 0.55, "n_soc": 21, **kwargs}
+    with pytest.raises(ConfigError, match=match):
+        dp.solve_dp(pt, sl, **kwargs)
