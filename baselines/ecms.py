@@ -64,7 +64,7 @@ from baselines._common import (
     infeasibility_g,
 )
 from hevgym.cycles import DriveCycle
-from hevgym.errors import ConfigError, ConvergenceError
+from hevgym.errors import ConfigError, ConvergenceError, check_range
 from hevgym.physics import battery as battery_model
 from hevgym.physics import engine as engine_model
 from hevgym.powertrain.eecvt import (
@@ -676,7 +676,9 @@ def run_ecms(
     s = np.atleast_1d(np.asarray(equivalence, dtype=float))
     if s.ndim != 1:
         raise ConfigError(f"equivalence must be a scalar or 1-D, got shape {s.shape}")
-    soc0 = powertrain.vehicle.soc_initial if soc_initial is None else float(soc_initial)
+    if not np.all(np.isfinite(s)):
+        raise ConfigError(f"equivalence must be finite, got {equivalence!r}")
+    soc0 = _initial_soc(powertrain, soc_initial)
     tr = _trace(powertrain, cycle)
     if method == "sequential":
         return _sequential(powertrain, tr, s, penalty, acts, soc0)
@@ -684,6 +686,15 @@ def run_ecms(
         raise ConfigError(f"method={method!r} must be 'relaxation' or 'sequential'")
     cands = _Candidates(powertrain, tr, acts, soc0) if _reusable(powertrain, reuse_steps) else None
     return _run_relaxation(powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, cands)
+
+
+def _initial_soc(powertrain: EECVT, soc_initial: float | None) -> float:
+    """The run's initial SOC: the vehicle's by default, else checked against the window."""
+    if soc_initial is None:
+        return powertrain.vehicle.soc_initial
+    bat = powertrain.vehicle.battery
+    check_range("soc_initial", soc_initial, bat.soc_min, bat.soc_max)
+    return float(soc_initial)
 
 
 def _reusable(powertrain, reuse_steps: bool) -> bool:
@@ -844,7 +855,9 @@ def tune_equivalence(
         raise ConfigError(f"method={method!r} must be 'relaxation' or 'sequential'")
     if estimates not in _ESTIMATES:
         raise ConfigError(f"estimates={estimates!r} must be one of {', '.join(_ESTIMATES)}")
-    soc0 = powertrain.vehicle.soc_initial if soc_initial is None else float(soc_initial)
+    if not 0.0 < float(tol) < np.inf:  # tol <= 0 can never be met: 20 passes, then a failure
+        raise ConfigError(f"tol={tol!r} must be a finite number > 0 (a |SOC_d| in SOC units)")
+    soc0 = _initial_soc(powertrain, soc_initial)
     tr = _trace(powertrain, cycle)
     n = cycle.n_steps
     # [factor, SOC_d, SOC trajectory (n+1,), exact run or None, speed trajectory (n+1,)]

@@ -379,3 +379,19 @@ def test_one_engine_command_is_stepped_once(monkeypatch, cycle_part):
     slow = run_ecms(pt, sl, s, actions=acts)
     for name in ("actions", "soc", "fuel_g", "speed_error_mps", "speed_mps"):
         np.testing.assert_array_equal(getattr(fast, name), getattr(slow, name))
+
+
+def test_bad_inputs_are_refused_by_name(pt, cycle_part):
+    """A NaN factor or a tolerance that cannot be met used to end in a run of NaNs or a
+    TuningError after 20 passes; an SOC outside the window in a run from an impossible
+    state."""
+    sl = cycle_part("udds", 160, 10)
+    with pytest.raises(ConfigError, match="equivalence must be finite"):
+        run_ecms(pt, sl, float("nan"))
+    with pytest.raises(ConfigError, match=r"soc_initial=0\.95.*\[0\.2, 0\.9\]"):
+        run_ecms(pt, sl, 3.0, soc_initial=0.95)
+    for tol in (0.0, -1.0, float("nan")):
+        with pytest.raises(ConfigError, match="tol="):
+            tune_equivalence(pt, sl, tol=tol)
+    with pytest.raises(ConfigError, match="soc_initial=nan"):
+        tune_equivalence(pt, sl, soc_initial=float("nan"))
