@@ -27,9 +27,9 @@ from typing import Any
 import numpy as np
 
 from baselines._common import DEFAULT_CONTROL_LEVELS, action_grid
-from baselines.dp import DEFAULT_SOC_POINTS, DPSolution, dp_choose, solve_dp
+from baselines.dp import DEFAULT_SOC_POINTS, DPSolution, _check_soc_range, dp_choose, solve_dp
 from baselines.ecms import TuningResult, ecms_choose, tune_equivalence
-from hevgym.errors import ConfigError
+from hevgym.errors import ConfigError, check_range
 from hevgym.params import VehicleParams
 from hevgym.powertrain.eecvt import EECVT, Demand
 
@@ -130,13 +130,13 @@ class ECMS(_EnvPolicy):
     env
         The env it drives (a reference is kept).
     equivalence
-        Fixed dimensionless factor ``s``; ``None`` (default) tunes it on the episode's cycle
-        from its initial SOC with :func:`baselines.ecms.tune_equivalence` (re-tuned when
+        Fixed dimensionless factor ``s`` (> 0); ``None`` (default) tunes it on the episode's
+        cycle from its initial SOC with :func:`baselines.ecms.tune_equivalence` (re-tuned when
         the cycle or the initial SOC changes).
     n_levels
         Candidate grid size (41).
     tol
-        Charge-sustaining tolerance of the tuning.
+        Charge-sustaining tolerance of the tuning (> 0).
     """
 
     def __init__(
@@ -147,8 +147,12 @@ class ECMS(_EnvPolicy):
         tol: float = 1e-3,
     ) -> None:
         super().__init__(env, n_levels)
+        if equivalence is not None:
+            equivalence = _positive_factor(equivalence)
+        if not 0.0 < float(tol) < np.inf:
+            raise ConfigError(f"tol={tol!r} must be a finite number > 0 (a |SOC_d| in SOC units)")
         self.fixed_equivalence = equivalence
-        self.tol = tol
+        self.tol = float(tol)
         self.tuning: TuningResult | None = None
         self._key: tuple | None = None
         self.equivalence = equivalence
@@ -177,6 +181,15 @@ class ECMS(_EnvPolicy):
             v.powertrain, v.demand, v.soc, self.equivalence, None, self.actions, dt_s=v.dt_s
         )
         return float(a)
+
+
+def _positive_factor(equivalence: float) -> float:
+    """A constant equivalence factor ``s`` of Eq. (4.5): finite and > 0 (at ``s <= 0`` the
+    battery's energy would be free or would pay to be spent)."""
+    s = float(equivalence)
+    if not 0.0 < s < np.inf:
+        raise ConfigError(f"equivalence={equivalence!r} must be a finite number > 0")
+    return s
 
 
 def soc_penalty_eq513(
@@ -218,9 +231,9 @@ class AdaptiveECMS(_EnvPolicy):
     env
         The env it drives.
     equivalence
-        ``C_v`` as a dimensionless factor; default :func:`calibrated_equivalence`.
+        ``C_v`` as a dimensionless factor (> 0); default :func:`calibrated_equivalence`.
     soc_des
-        Target SOC; default the env's ``soc_target``.
+        Target SOC, inside the battery window; default the env's ``soc_target``.
     soc_low, soc_high
         The window of Eq. 5.13; default the vehicle's Chapter 3 thresholds
         (``controller.soc_low``, ``controller.soc_high``), whose width sets the penalty's
@@ -243,13 +256,17 @@ class AdaptiveECMS(_EnvPolicy):
         c = veh.controller
         self.soc_low = c.soc_low if soc_low is None else float(soc_low)
         self.soc_high = c.soc_high if soc_high is None else float(soc_high)
+        check_range("soc_low", self.soc_low, 0.0, 1.0)
+        check_range("soc_high", self.soc_high, 0.0, 1.0)
         if not self.soc_high > self.soc_low:
             raise ConfigError(f"soc_high={self.soc_high!r} must exceed soc_low={self.soc_low!r}")
+        if soc_des is not None:
+            check_range("soc_des", soc_des, veh.battery.soc_min, veh.battery.soc_max)
         self._soc_des = soc_des
         self.equivalence = (
             calibrated_equivalence(veh, len(self.actions))
             if equivalence is None
-            else float(equivalence)
+            else _positive_factor(equivalence)
         )
 
     @classmethod
@@ -286,7 +303,7 @@ class DynamicProgramming(_EnvPolicy):
     n_levels
         Control levels (41).
     soc_range
-        SOC grid span (default the battery window).
+        SOC grid span inside the battery window (default that of :func:`solve_dp`).
 
     Notes
     -----
@@ -304,8 +321,17 @@ class DynamicProgramming(_EnvPolicy):
         soc_range: tuple[float, float] | None = None,
     ) -> None:
         super().__init__(env, n_levels)
+        try:  # checked here, not at the first step (int() would truncate 2.7 to 2)
+            whole = int(n_soc) == n_soc and n_soc >= 3
+        except (TypeError, ValueError):
+            whole = False
+        if not whole:
+            raise ConfigError(f"n_soc={n_soc!r} must be an integer >= 3")
         self.n_soc = int(n_soc)
         self.n_levels = int(n_levels)
+        if soc_range is not None:
+            bat = self.view.powertrain.vehicle.battery
+            soc_range = _check_soc_range(soc_range, bat.soc_min, bat.soc_max)
         self.soc_range = soc_range
         self.solution: DPSolution | None = None
         self._stage = None

@@ -166,3 +166,27 @@ def test_policies_can_be_built_before_reset(part):
     pol = AdaptiveECMS.from_env(env, equivalence=3.0)
     _, info = _drive(env, pol)
     assert info["episode_summary"]["steps"] == part.n_steps
+
+
+@pytest.mark.parametrize(
+    ("cls", "options", "match"),
+    [
+        (ECMS, {"equivalence": -1.0}, r"equivalence=-1\.0 must be a finite number > 0"),
+        (ECMS, {"equivalence": 0.0}, "equivalence=0.0"),
+        (ECMS, {"tol": -1.0}, r"tol=-1\.0"),
+        (AdaptiveECMS, {"equivalence": -3.0}, "equivalence=-3.0"),
+        (AdaptiveECMS, {"equivalence": 3.0, "soc_des": 2.0}, r"soc_des=2\.0.*\[0\.2, 0\.9\]"),
+        (AdaptiveECMS, {"equivalence": 3.0, "soc_low": -0.5}, r"soc_low=-0\.5"),
+        (DynamicProgramming, {"n_soc": 2.7}, r"n_soc=2\.7 must be an integer"),
+        (DynamicProgramming, {"n_soc": "x"}, "n_soc='x'"),
+        (DynamicProgramming, {"soc_range": (0.6, 0.5)}, r"soc_range=\(0\.6, 0\.5\)"),
+    ],
+)
+def test_bad_options_are_refused_at_construction(part, cls, options, match):
+    """Refused when the policy is built, with the option's name, value and range (a
+    negative factor used to make ECMS pay itself to drain the battery, a SOC target of 2
+    to keep the engine on, and DP's options failed only at the first step or not at all)."""
+    env = gym.make("EECVT-UDDS-v0", cycle=part)
+    env.reset()
+    with pytest.raises(ConfigError, match=match):
+        cls.from_env(env, **options)
