@@ -54,6 +54,28 @@ REST_SPEED_MPS = 1e-6  # "vehicle speed 0" of Table 3.3
 REST_TORQUE_NM = 1e-6  # "torque required 0"
 
 
+def _check_thresholds(vehicle: VehicleParams) -> None:
+    """The hysteresis must be able to switch inside the battery's SOC window.
+
+    The battery step keeps the SOC strictly inside ``[soc_min, soc_max]``, so with
+    ``soc_high >= soc_max`` battery charging (Fig. 3.7) would never end (the engine would
+    charge for the rest of the run) and with ``soc_med <= soc_min`` it would never start.
+    """
+    c, b = vehicle.controller, vehicle.battery
+    if not c.soc_high < b.soc_max:
+        raise ConfigError(
+            f"controller.soc_high={c.soc_high!r} must lie below battery.soc_max={b.soc_max!r}"
+            " (the valid range is [controller.soc_med, battery.soc_max)): battery charging "
+            "ends only when the SOC reaches soc_high"
+        )
+    if not c.soc_med > b.soc_min:
+        raise ConfigError(
+            f"controller.soc_med={c.soc_med!r} must lie above battery.soc_min={b.soc_min!r}"
+            " (the valid range is (battery.soc_min, controller.soc_high]): battery charging "
+            "starts only when the SOC falls below soc_med"
+        )
+
+
 class MultiStateController:
     """Rule-based energy management of Chapter 3.
 
@@ -75,6 +97,7 @@ class MultiStateController:
     def __init__(self, vehicle: VehicleParams) -> None:
         self.vehicle = vehicle
         self.params = vehicle.controller
+        _check_thresholds(vehicle)
         line = engine_model.optimal_line(vehicle.engine)
         self.line = line
         p = self.params

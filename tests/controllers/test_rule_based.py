@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -64,3 +66,21 @@ def test_step_interface(ctrl):
     assert state == rb.CHARGING and on and w > 0 and t > 0
     assert ctrl.observe_soc(0.56) == rb.MODE_NORMAL
     assert ctrl.decide(20.0, 50.0)[0] == rb.EV
+
+
+@pytest.mark.parametrize(
+    ("controller", "match"),
+    [
+        ({"soc_high": 0.95}, r"controller\.soc_high=0\.95 must lie below battery\.soc_max=0\.9"),
+        ({"soc_high": 0.9}, r"controller\.soc_high=0\.9 must lie below"),
+        ({"soc_low": 0.1, "soc_med": 0.15}, r"controller\.soc_med=0\.15 must lie above"),
+    ],
+)
+def test_thresholds_outside_the_battery_window_are_refused(controller, match):
+    """With SOC_high at or above the window's top the battery never reaches it: a run
+    starting in battery charging charged for the whole cycle (UDDS: 1369 s of state 5,
+    the SOC pinned at 0.9) without a word."""
+    v = preset("sedan-ch3")
+    bad = dataclasses.replace(v, controller=dataclasses.replace(v.controller, **controller))
+    with pytest.raises(ConfigError, match=match):
+        rb.MultiStateController(bad)
