@@ -32,15 +32,20 @@ def _cycles(args: argparse.Namespace) -> list:
 
 def run(args: argparse.Namespace) -> int:
     from hevgym import evaluation
+    from hevgym.errors import ConfigError
 
     policies = evaluation.parse_policies(args.policies)
     options = {}
-    if args.dp_soc_points or args.dp_control_levels:
-        options["dp"] = {}
-        if args.dp_soc_points:
-            options["dp"]["n_soc"] = args.dp_soc_points
-        if args.dp_control_levels:
-            options["dp"]["n_levels"] = args.dp_control_levels
+    # "is not None": a 0 given on the command line is refused, not read as "the default".
+    for flag, key, least in (("soc_points", "n_soc", 3), ("control_levels", "n_levels", 2)):
+        value = getattr(args, f"dp_{flag}")
+        if value is None:
+            continue
+        if value < least:
+            raise ConfigError(
+                f"--dp-{flag.replace('_', '-')}={value} must be an integer >= {least}"
+            )
+        options.setdefault("dp", {})[key] = value
     episodes = evaluation.compare(
         args.env,
         policies,

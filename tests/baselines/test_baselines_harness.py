@@ -89,3 +89,11 @@ def test_cli_compare_writes_json(short_csv, tmp_path, capsys):
     assert ecms["dp_same_soc_soc_final"] >= ecms["soc_final"] - 2 * 0.2 / 50
     assert 90.0 < ecms["pct_of_dp_same_soc"] < 110.0
     assert "dp_same_soc_fuel_g" not in next(r for r in rows if r["policy"] == "dp")
+
+
+@pytest.mark.parametrize(("flag", "least"), [("--dp-soc-points", 3), ("--dp-control-levels", 2)])
+def test_cli_compare_refuses_zero_dp_grid_sizes(short_csv, flag, least, capsys):
+    """0 used to be read as "not given" and the default grid ran instead."""
+    argv = ["compare", "--policies", "dp", "--cycle-file", str(short_csv), flag, "0"]
+    assert main([*argv, "--no-progress"]) == 2
+    assert f"{flag}=0 must be an integer >= {least}" in capsys.readouterr().err
