@@ -21,8 +21,9 @@ speed and request), ``CHARGING`` (state 5: speed and request do not matter) and
 
 Engine points (Section 3.2.4): on means the best-efficiency point of the optimal-BSFC line
 (``controller.charge_power_w`` overrides it for charging when > 0); SOC protection runs the
-point of the line delivering ``protection_power_factor`` times the best point's power
-(``protection_power_w`` overrides it when > 0).
+point of the line delivering ``protection_power_factor`` times the best point's power, or
+the line's full power if that is less (``protection_power_w`` overrides it when > 0). A
+power given explicitly must lie on the line, between its idle-speed and full powers.
 
 Everything here is vectorised over steps so that a simulation can evaluate a whole segment
 of a cycle, in which the mode cannot change, as one batch.
@@ -32,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hevgym.errors import ConfigError
+from hevgym.errors import ConfigError, check_range
 from hevgym.params import VehicleParams
 from hevgym.physics import engine as engine_model
 
@@ -102,6 +103,12 @@ class MultiStateController:
         self.line = line
         p = self.params
         self.best_point = (line.best_speed_rad_s, line.best_torque_nm)
+        # An explicit power must be one the line delivers (the line would saturate it
+        # silently); the factor's power saturates at the line's full power (documented).
+        for name in ("charge_power_w", "protection_power_w"):
+            value = getattr(p, name)
+            if value > 0:
+                check_range(f"controller.{name}", value, line.min_power_w, line.max_power_w)
         if p.charge_power_w > 0:
             w, t = line.point_for_power(p.charge_power_w)
             self.charge_point = (float(w), float(t))

@@ -84,3 +84,16 @@ def test_thresholds_outside_the_battery_window_are_refused(controller, match):
     bad = dataclasses.replace(v, controller=dataclasses.replace(v.controller, **controller))
     with pytest.raises(ConfigError, match=match):
         rb.MultiStateController(bad)
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("charge_power_w", 100e3), ("charge_power_w", 1e3), ("protection_power_w", 9e5)],
+)
+def test_engine_powers_off_the_line_are_refused(name, value):
+    """sedan-ch3's line delivers 8.5-75 kW: 100 kW of charging used to run at 75 kW and
+    1 kW at 8.5 kW without a word."""
+    v = preset("sedan-ch3")
+    bad = dataclasses.replace(v, controller=dataclasses.replace(v.controller, **{name: value}))
+    with pytest.raises(ConfigError, match=rf"controller\.{name}=.*outside the valid range"):
+        rb.MultiStateController(bad)
