@@ -37,6 +37,8 @@ Choices where the problem statement is silent (documented here and in
   ``J_{k+1}``. The reported fuel and SOC are the model's, not the grid's. After a shortfall
   the replay (like the env) starts the next step from the speed reached; the plan itself is
   made on the trace (SOC is the only state), so such steps are re-evaluated, not planned.
+  The replay's speed errors are against the cycle itself, as the env measures them, not
+  against the achievable trace the plan was made on (:func:`achievable_trace`).
 * **Duplicate controls**: grid levels below the optimal line's minimum power all mean
   "engine off"; they are evaluated once (reported control levels count all of them).
 """
@@ -373,7 +375,9 @@ def solve_dp(
                 "finite number > 0 [g per unit SOC]"
             )
     values, _ = bellman(stage, grid, n, terminal_cost(grid, target, slope))
-    replayed = _forward(stage, grid, values, soc0, n)
+    # The replay's speed errors are against the cycle itself (as the env measures them),
+    # not against the achievable trace the plan was made on.
+    replayed = _forward(stage, grid, values, soc0, n, cycle.speed_mps[1:])
     return DPSolution(grid, values, acts, replayed, soc0, slope, planned)
 
 
@@ -391,7 +395,9 @@ def _check_soc_range(soc_range, soc_min: float, soc_max: float) -> tuple[float, 
     return lo, hi
 
 
-def _forward(stage: _EecvtStage, grid, values, soc0: float, n: int) -> Replay:
+def _forward(
+    stage: _EecvtStage, grid, values, soc0: float, n: int, speed_ref_end: np.ndarray
+) -> Replay:
     soc = np.empty(n + 1)
     soc[0] = soc0
     cols = {k: np.empty(n) for k in ("a", "fuel", "err", "w", "t", "eb")}
@@ -407,7 +413,7 @@ def _forward(stage: _EecvtStage, grid, values, soc0: float, n: int) -> Replay:
         soc[k + 1] = r.soc[j]
         cols["a"][k] = stage.actions[j]
         cols["fuel"][k] = r.fuel_g[j]
-        cols["err"][k] = r.speed_error_mps[j]
+        cols["err"][k] = speed_ref_end[k] - v
         cols["w"][k] = r.engine_speed_rad_s[j]
         cols["t"][k] = r.engine_torque_nm[j]
         cols["eb"][k] = r.energy_battery_j[j]

@@ -10,6 +10,8 @@ import pytest
 from baselines import dp
 from baselines._common import cycle_demand, demand_at, infeasibility_g, replay
 from hevgym.errors import ConfigError
+from hevgym.params import preset
+from hevgym.powertrain.eecvt import EECVT
 
 # --- a toy whose successors land on grid nodes: DP equals brute force exactly -------------
 
@@ -216,3 +218,17 @@ def test_bad_inputs_are_refused_by_name(pt, cycle_part, kwargs, match):
     kwargs = {"soc_initial": 0.55, "n_soc": 21, **kwargs}
     with pytest.raises(ConfigError, match=match):
         dp.solve_dp(pt, sl, **kwargs)
+
+
+def test_replay_speed_errors_are_against_the_cycle(cycle_part):
+    """Where the vehicle falls short, DP plans on the speeds it can reach, but the replay's
+    speed errors are the cycle's (as the env measures them): on midsize-ch4's first minute
+    of US06 they read 0.002 m/s at most against the plan, 1.36 m/s against the cycle."""
+    mid = EECVT(preset("midsize-ch4"))
+    part = cycle_part("us06", 0, 60)
+    sol = dp.solve_dp(mid, part, 0.55, n_soc=81, soc_range=(0.52, 0.58))
+    assert sol.planned_cycle is not part  # the trace cannot be followed here
+    again = replay(mid, part, sol.replay.actions, 0.55)
+    np.testing.assert_allclose(sol.replay.speed_error_mps, again.speed_error_mps, atol=1e-12)
+    np.testing.assert_allclose(sol.replay.soc, again.soc, rtol=0, atol=1e-15)
+    assert sol.replay.speed_error_mps.max() > 1.0
