@@ -320,8 +320,9 @@ def solve_dp(
     n_levels
         Control levels of the shared action mapping (default 41), unless ``actions`` is given.
     soc_range
-        SOC grid span; default ``SOC_0 -+ DEFAULT_SOC_SPAN`` (0.1) clipped to the battery
-        window ``[soc_min, soc_max]``. A charge-sustaining optimum of the shipped cycles
+        SOC grid span; default ``SOC_0 -+ DEFAULT_SOC_SPAN`` (0.1), widened to
+        ``soc_final_min -+ 0.1`` when that lies further out, clipped to the battery window
+        ``[soc_min, soc_max]``. A charge-sustaining optimum of the shipped cycles
         swings by less than 0.04; :attr:`DPSolution.touches_grid_edge` tells when a
         trajectory reached the span's edge (then widen it). A span given must lie inside
         the battery window and contain ``soc_initial`` and the final-SOC target.
@@ -348,14 +349,16 @@ def solve_dp(
     bat = powertrain.vehicle.battery
     soc0 = powertrain.vehicle.soc_initial if soc_initial is None else float(soc_initial)
     check_range("soc_initial", soc0, bat.soc_min, bat.soc_max)
-    if soc_range is None:
-        lo = max(bat.soc_min, soc0 - DEFAULT_SOC_SPAN)
-        hi = min(bat.soc_max, soc0 + DEFAULT_SOC_SPAN)
+    target = soc0 if soc_final_min is None else float(soc_final_min)
+    if soc_final_min is not None:
+        check_range("soc_final_min", target, bat.soc_min, bat.soc_max)
+    if soc_range is None:  # the default span covers the target too (a run's final SOC)
+        lo = max(bat.soc_min, min(soc0, target) - DEFAULT_SOC_SPAN)
+        hi = min(bat.soc_max, max(soc0, target) + DEFAULT_SOC_SPAN)
     else:
         lo, hi = _check_soc_range(soc_range, bat.soc_min, bat.soc_max)
     if not lo <= soc0 <= hi:
         raise ConfigError(f"soc_initial={soc0!r} must lie inside the SOC grid [{lo}, {hi}]")
-    target = soc0 if soc_final_min is None else float(soc_final_min)
     # The target, where phi has its kink, is the node: a kink between nodes would be
     # smeared over a cell and move the constraint up to the next node above it.
     name = "soc_initial" if soc_final_min is None else "soc_final_min"

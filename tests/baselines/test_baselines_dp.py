@@ -232,3 +232,15 @@ def test_replay_speed_errors_are_against_the_cycle(cycle_part):
     np.testing.assert_allclose(sol.replay.speed_error_mps, again.speed_error_mps, atol=1e-12)
     np.testing.assert_allclose(sol.replay.soc, again.soc, rtol=0, atol=1e-15)
     assert sol.replay.speed_error_mps.max() > 1.0
+
+
+def test_default_span_covers_a_distant_final_soc_target(pt, cycle_part):
+    """--dp-same-soc asks DP to end at a run's final SOC, which for the rule-based
+    controller can lie below SOC_0 - 0.1 (its protection threshold is 0.44): the default
+    grid must reach it rather than refuse it (or, with the target below the grid, make the
+    grid's bottom the constraint instead)."""
+    sl = cycle_part("udds", 160, 60)
+    sol = dp.solve_dp(pt, sl, 0.56, n_soc=101, soc_final_min=0.445)
+    assert sol.grid[0] < 0.445 < sol.grid[-1]
+    assert sol.soc_final >= 0.445 - 1e-4
+    assert sol.fuel_g <= dp.solve_dp(pt, sl, 0.56, n_soc=101).fuel_g
