@@ -18,8 +18,10 @@ Choices where the problem statement is silent (documented here and in
   penalty below the initial SOC ``x0`` with ``K = TERMINAL_PENALTY_FACTOR * eta_d = 2
   eta_d``, twice the fuel that restores a unit of SOC charging parked at the engine's best
   point (Eq. 3.30's eta_d), more than any way of restoring charge while driving costs. So
-  the optimum never trades final charge for fuel, and ending above ``x0`` costs the fuel
-  that charged it: the optimum ends at ``x0`` up to the grid's interpolation error (a few
+  the optimum does not trade final charge for fuel (except where the discrete candidates
+  cannot restore a small deficit for less: with 4 levels on 6 steps of UDDS the enumerated
+  optimum ends 1.8e-4 below ``x0``), and ending above ``x0`` costs the fuel that charged it:
+  with the 41 levels the optimum ends at ``x0`` up to the grid's interpolation error (a few
   1e-5 on the shipped cycles). A steeper slope (1e6 g per unit SOC was tried) makes the
   value function so steep near ``x0`` in the last steps that linear interpolation makes DP
   overshoot the target by a grid cell, costing 0.1-0.3 % fuel on a cycle (several % on a
