@@ -18,13 +18,17 @@ Choices where the problem statement is silent (documented here and in
   penalty below the initial SOC ``x0`` with ``K = TERMINAL_PENALTY_FACTOR * eta_d = 2
   eta_d``, twice the fuel that restores a unit of SOC charging parked at the engine's best
   point (Eq. 3.30's eta_d), more than any way of restoring charge while driving costs. So
-  the optimum never trades final charge for fuel, and ending above ``x0`` costs the fuel
-  that charged it: the optimum ends at ``x0`` up to the grid's interpolation error (a few
+  the optimum does not trade final charge for fuel (except where the discrete candidates
+  cannot restore a small deficit for less: with 4 levels on 6 steps of UDDS the enumerated
+  optimum ends 1.8e-4 below ``x0``), and ending above ``x0`` costs the fuel that charged it:
+  with the 41 levels the optimum ends at ``x0`` up to the grid's interpolation error (a few
   1e-5 on the shipped cycles). A steeper slope (1e6 g per unit SOC was tried) makes the
   value function so steep near ``x0`` in the last steps that linear interpolation makes DP
   overshoot the target by a grid cell, costing 0.1-0.3 % fuel on a cycle (several % on a
-  short one). ``x0`` is a grid node, so the kink itself is interpolated exactly. The
-  reported fuel economy is SOC-corrected anyway.
+  short one). The target (``x0``, or ``soc_final_min`` when given) is a grid node, so the
+  kink itself is interpolated exactly (off a node it would be smeared over a cell and the
+  optimum would end up to a cell away from the target). The reported fuel economy is
+  SOC-corrected anyway.
 * **Infeasible transitions** cost a finite penalty, not +inf, so that interpolation never
   meets ``0 * inf``: a step that misses the trace costs
   :data:`~baselines._common.SHORTFALL_PENALTY_G_PER_MPS` per m/s of speed error (the SOC
@@ -35,6 +39,8 @@ Choices where the problem statement is silent (documented here and in
   ``J_{k+1}``. The reported fuel and SOC are the model's, not the grid's. After a shortfall
   the replay (like the env) starts the next step from the speed reached; the plan itself is
   made on the trace (SOC is the only state), so such steps are re-evaluated, not planned.
+  The replay's speed errors are against the cycle itself, as the env measures them, not
+  against the achievable trace the plan was made on (:func:`achievable_trace`).
 * **Duplicate controls**: grid levels below the optimal line's minimum power all mean
   "engine off"; they are evaluated once (reported control levels count all of them).
 """
@@ -57,7 +63,7 @@ from baselines._common import (
     infeasibility_g,
 )
 from hevgym.cycles import DriveCycle
-from hevgym.errors import ConfigError
+from hevgym.errors import ConfigError, check_range
 from hevgym.powertrain.eecvt import EECVT, Demand
 
 DEFAULT_SOC_POINTS = 501
@@ -69,17 +75,20 @@ OUT_OF_GRID_PENALTY_G = 1.0e6
 Stage = Callable[[int, np.ndarray], tuple[np.ndarray, np.ndarray]]
 
 
-def soc_grid(low: float, high: float, n_points: int, anchor: float) -> np.ndarray:
+def soc_grid(
+    low: float, high: float, n_points: int, anchor: float, name: str = "soc_initial"
+) -> np.ndarray:
     """Uniform grid of ``n_points`` SOCs over ``[low, high]`` shifted so ``anchor`` is a node.
 
     The spacing is ``(high - low) / (n_points - 1)``; the grid is translated by less than one
-    spacing so that the initial SOC is exactly a node, then clipped to ``[low, high]`` by
-    dropping the node that falls outside.
+    spacing so that ``anchor`` (:func:`solve_dp` passes the final-SOC target) is exactly a
+    node, then clipped to ``[low, high]`` by dropping the node that falls outside. ``name``
+    is the anchor's name in the error raised when it lies outside ``(low, high)``.
     """
     if int(n_points) != n_points or n_points < 3:
         raise ConfigError(f"n_soc={n_points!r} must be an integer >= 3")
     if not low < anchor < high:
-        raise ConfigError(f"soc_initial={anchor!r} must lie inside the SOC grid ({low}, {high})")
+        raise ConfigError(f"{name}={anchor!r} must lie inside the SOC grid ({low}, {high})")
     h = (high - low) / (n_points - 1)
     below = int(np.floor((anchor - low) / h + 1e-9))
     grid = anchor + h * (np.arange(n_points) - below)
@@ -313,46 +322,87 @@ def solve_dp(
     n_levels
         Control levels of the shared action mapping (default 41), unless ``actions`` is given.
     soc_range
-        SOC grid span; default ``SOC_0 -+ DEFAULT_SOC_SPAN`` (0.1) clipped to the battery
-        window ``[soc_min, soc_max]``. A charge-sustaining optimum of the shipped cycles
+        SOC grid span; default ``SOC_0 -+ DEFAULT_SOC_SPAN`` (0.1), widened to
+        ``soc_final_min -+ 0.1`` when that lies further out, clipped to the battery window
+        ``[soc_min, soc_max]``. A charge-sustaining optimum of the shipped cycles
         swings by less than 0.04; :attr:`DPSolution.touches_grid_edge` tells when a
-        trajectory reached the span's edge (then widen it).
+        trajectory reached the span's edge (then widen it). A span given must lie inside
+        the battery window and contain ``soc_initial`` and the final-SOC target.
     plan_achievable
         Plan on the speeds the vehicle can reach (:func:`achievable_trace`) rather than on
         the trace itself; identical where the trace can be followed.
     soc_final_min
         The final-SOC constraint ``SOC_N >= soc_final_min``; default ``soc_initial``
         (Eq. 4.6). Another value compares DP with a policy at the policy's own final SOC.
+    terminal_penalty_g_per_soc
+        Slope ``K`` [g per unit SOC] of the final-SOC penalty (> 0); default
+        :func:`default_terminal_penalty_g_per_soc` (see the module notes).
 
     Returns
     -------
     DPSolution
+
+    Raises
+    ------
+    ConfigError
+        For an SOC outside the battery window or the grid, a bad span, grid size, control
+        set or penalty slope (the message names the argument, its value and its range).
     """
     bat = powertrain.vehicle.battery
     soc0 = powertrain.vehicle.soc_initial if soc_initial is None else float(soc_initial)
-    if soc_range is None:
-        lo = max(bat.soc_min, soc0 - DEFAULT_SOC_SPAN)
-        hi = min(bat.soc_max, soc0 + DEFAULT_SOC_SPAN)
+    check_range("soc_initial", soc0, bat.soc_min, bat.soc_max)
+    target = soc0 if soc_final_min is None else float(soc_final_min)
+    if soc_final_min is not None:
+        check_range("soc_final_min", target, bat.soc_min, bat.soc_max)
+    if soc_range is None:  # the default span covers the target too (a run's final SOC)
+        lo = max(bat.soc_min, min(soc0, target) - DEFAULT_SOC_SPAN)
+        hi = min(bat.soc_max, max(soc0, target) + DEFAULT_SOC_SPAN)
     else:
-        lo, hi = (float(x) for x in soc_range)
-    grid = soc_grid(lo, hi, n_soc, soc0)
+        lo, hi = _check_soc_range(soc_range, bat.soc_min, bat.soc_max)
+    if not lo <= soc0 <= hi:
+        raise ConfigError(f"soc_initial={soc0!r} must lie inside the SOC grid [{lo}, {hi}]")
+    # The target, where phi has its kink, is the node: a kink between nodes would be
+    # smeared over a cell and move the constraint up to the next node above it.
+    name = "soc_initial" if soc_final_min is None else "soc_final_min"
+    grid = soc_grid(lo, hi, n_soc, target, name)
     acts = action_grid(n_levels) if actions is None else check_actions(actions)
     planned = achievable_trace(powertrain, cycle, soc0) if plan_achievable else cycle
     d_all = cycle_demand(powertrain, planned)
     stage = _EecvtStage(powertrain, d_all, cycle.dt_s, acts)
     n = cycle.n_steps
-    target = soc0 if soc_final_min is None else float(soc_final_min)
-    slope = (
-        default_terminal_penalty_g_per_soc(powertrain.vehicle)
-        if terminal_penalty_g_per_soc is None
-        else float(terminal_penalty_g_per_soc)
-    )
+    if terminal_penalty_g_per_soc is None:
+        slope = default_terminal_penalty_g_per_soc(powertrain.vehicle)
+    else:  # a slope <= 0 would reward ending below the target
+        slope = float(terminal_penalty_g_per_soc)
+        if not 0.0 < slope < np.inf:
+            raise ConfigError(
+                f"terminal_penalty_g_per_soc={terminal_penalty_g_per_soc!r} must be a "
+                "finite number > 0 [g per unit SOC]"
+            )
     values, _ = bellman(stage, grid, n, terminal_cost(grid, target, slope))
-    replayed = _forward(stage, grid, values, soc0, n)
+    # The replay's speed errors are against the cycle itself (as the env measures them),
+    # not against the achievable trace the plan was made on.
+    replayed = _forward(stage, grid, values, soc0, n, cycle.speed_mps[1:])
     return DPSolution(grid, values, acts, replayed, soc0, slope, planned)
 
 
-def _forward(stage: _EecvtStage, grid, values, soc0: float, n: int) -> Replay:
+def _check_soc_range(soc_range, soc_min: float, soc_max: float) -> tuple[float, float]:
+    """``(low, high)`` of a DP grid span, inside the battery window ``[soc_min, soc_max]``."""
+    try:
+        lo, hi = (float(x) for x in soc_range)
+    except (TypeError, ValueError):
+        raise ConfigError(f"soc_range={soc_range!r} must be a pair (low, high)") from None
+    if not soc_min <= lo < hi <= soc_max:
+        raise ConfigError(
+            f"soc_range={soc_range!r} must satisfy {soc_min:g} <= low < high <= {soc_max:g} "
+            "(the battery's SOC window)"
+        )
+    return lo, hi
+
+
+def _forward(
+    stage: _EecvtStage, grid, values, soc0: float, n: int, speed_ref_end: np.ndarray
+) -> Replay:
     soc = np.empty(n + 1)
     soc[0] = soc0
     cols = {k: np.empty(n) for k in ("a", "fuel", "err", "w", "t", "eb")}
@@ -368,7 +418,7 @@ def _forward(stage: _EecvtStage, grid, values, soc0: float, n: int) -> Replay:
         soc[k + 1] = r.soc[j]
         cols["a"][k] = stage.actions[j]
         cols["fuel"][k] = r.fuel_g[j]
-        cols["err"][k] = r.speed_error_mps[j]
+        cols["err"][k] = speed_ref_end[k] - v
         cols["w"][k] = r.engine_speed_rad_s[j]
         cols["t"][k] = r.engine_torque_nm[j]
         cols["eb"][k] = r.energy_battery_j[j]

@@ -21,8 +21,9 @@ speed and request), ``CHARGING`` (state 5: speed and request do not matter) and
 
 Engine points (Section 3.2.4): on means the best-efficiency point of the optimal-BSFC line
 (``controller.charge_power_w`` overrides it for charging when > 0); SOC protection runs the
-point of the line delivering ``protection_power_factor`` times the best point's power
-(``protection_power_w`` overrides it when > 0).
+point of the line delivering ``protection_power_factor`` times the best point's power, or
+the line's full power if that is less (``protection_power_w`` overrides it when > 0). A
+power given explicitly must lie on the line, between its idle-speed and full powers.
 
 Everything here is vectorised over steps so that a simulation can evaluate a whole segment
 of a cycle, in which the mode cannot change, as one batch.
@@ -32,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hevgym.errors import ConfigError
+from hevgym.errors import ConfigError, check_range
 from hevgym.params import VehicleParams
 from hevgym.physics import engine as engine_model
 
@@ -52,6 +53,28 @@ MODE_NAMES = {MODE_NORMAL: "normal", MODE_CHARGING: "charging", MODE_PROTECTION:
 
 REST_SPEED_MPS = 1e-6  # "vehicle speed 0" of Table 3.3
 REST_TORQUE_NM = 1e-6  # "torque required 0"
+
+
+def _check_thresholds(vehicle: VehicleParams) -> None:
+    """The hysteresis must be able to switch inside the battery's SOC window.
+
+    The battery step keeps the SOC strictly inside ``[soc_min, soc_max]``, so with
+    ``soc_high >= soc_max`` battery charging (Fig. 3.7) would never end (the engine would
+    charge for the rest of the run) and with ``soc_med <= soc_min`` it would never start.
+    """
+    c, b = vehicle.controller, vehicle.battery
+    if not c.soc_high < b.soc_max:
+        raise ConfigError(
+            f"controller.soc_high={c.soc_high!r} must lie below battery.soc_max={b.soc_max!r}"
+            " (the valid range is [controller.soc_med, battery.soc_max)): battery charging "
+            "ends only when the SOC reaches soc_high"
+        )
+    if not c.soc_med > b.soc_min:
+        raise ConfigError(
+            f"controller.soc_med={c.soc_med!r} must lie above battery.soc_min={b.soc_min!r}"
+            " (the valid range is (battery.soc_min, controller.soc_high]): battery charging "
+            "starts only when the SOC falls below soc_med"
+        )
 
 
 class MultiStateController:
@@ -75,10 +98,17 @@ class MultiStateController:
     def __init__(self, vehicle: VehicleParams) -> None:
         self.vehicle = vehicle
         self.params = vehicle.controller
+        _check_thresholds(vehicle)
         line = engine_model.optimal_line(vehicle.engine)
         self.line = line
         p = self.params
         self.best_point = (line.best_speed_rad_s, line.best_torque_nm)
+        # An explicit power must be one the line delivers (the line would saturate it
+        # silently); the factor's power saturates at the line's full power (documented).
+        for name in ("charge_power_w", "protection_power_w"):
+            value = getattr(p, name)
+            if value > 0:
+                check_range(f"controller.{name}", value, line.min_power_w, line.max_power_w)
         if p.charge_power_w > 0:
             w, t = line.point_for_power(p.charge_power_w)
             self.charge_point = (float(w), float(t))

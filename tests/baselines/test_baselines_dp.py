@@ -10,6 +10,8 @@ import pytest
 from baselines import dp
 from baselines._common import cycle_demand, demand_at, infeasibility_g, replay
 from hevgym.errors import ConfigError
+from hevgym.params import preset
+from hevgym.powertrain.eecvt import EECVT
 
 # --- a toy whose successors land on grid nodes: DP equals brute force exactly -------------
 
@@ -173,3 +175,72 @@ def test_dp_is_charge_sustaining_and_follows_trace(pt, cycle_part):
     assert sol.terminal_penalty_g_per_soc > 1000.0  # 2 eta_d
     assert np.max(np.abs(sol.replay.speed_error_mps)) < 1e-9
     assert sol.n_controls == 41 and sol.n_soc == 201
+
+
+@pytest.mark.parametrize("cells", [-0.3, -0.9, 0.4])
+def test_final_soc_target_between_nodes_is_met(pt, cycle_part, cells):
+    """A ``soc_final_min`` off the initial SOC's grid is still the constraint DP meets.
+
+    The terminal cost's kink sits at the target; were the target not a node, interpolation
+    would smear the kink over a cell and the optimum would end up to a cell away from it
+    (a quarter cell above for -0.3, paying fuel for charge nobody asked for).
+    """
+    sl = cycle_part("udds", 160, 120)
+    h = 0.001
+    target = 0.55 + cells * h
+    sol = dp.solve_dp(pt, sl, 0.55, n_soc=201, soc_range=(0.45, 0.65), soc_final_min=target)
+    assert abs(sol.soc_final - target) < 0.05 * h
+
+
+def test_targets_outside_the_grid_are_named(pt, cycle_part):
+    sl = cycle_part("udds", 160, 5)
+    with pytest.raises(ConfigError, match=r"soc_final_min=0\.7"):
+        dp.solve_dp(pt, sl, 0.55, n_soc=21, soc_range=(0.5, 0.6), soc_final_min=0.7)
+    with pytest.raises(ConfigError, match=r"soc_initial=0\.65"):
+        dp.solve_dp(pt, sl, 0.65, n_soc=21, soc_range=(0.5, 0.6), soc_final_min=0.55)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"terminal_penalty_g_per_soc": -1.0}, "terminal_penalty_g_per_soc=-1.0"),
+        ({"terminal_penalty_g_per_soc": float("nan")}, "terminal_penalty_g_per_soc=nan"),
+        ({"soc_range": (0.0, 1.0)}, r"soc_range=\(0\.0, 1\.0\).*0\.2 <= low < high <= 0\.9"),
+        ({"soc_range": (0.6, 0.5)}, r"soc_range=\(0\.6, 0\.5\)"),
+        ({"soc_range": 0.5}, "soc_range=0.5 must be a pair"),
+        ({"soc_initial": 0.95, "soc_range": (0.5, 0.9)}, r"soc_initial=0\.95.*\[0\.2, 0\.9\]"),
+    ],
+)
+def test_bad_inputs_are_refused_by_name(pt, cycle_part, kwargs, match):
+    """A negative or NaN penalty slope would make DP drain the battery; a span or initial
+    SOC outside the battery window would plan on states the battery cannot have."""
+    sl = cycle_part("udds", 160, 5)
+    kwargs = {"soc_initial": 0.55, "n_soc": 21, **kwargs}
+    with pytest.raises(ConfigError, match=match):
+        dp.solve_dp(pt, sl, **kwargs)
+
+
+def test_replay_speed_errors_are_against_the_cycle(cycle_part):
+    """Where the vehicle falls short, DP plans on the speeds it can reach, but the replay's
+    speed errors are the cycle's (as the env measures them): on midsize-ch4's first minute
+    of US06 they read 0.002 m/s at most against the plan, 1.36 m/s against the cycle."""
+    mid = EECVT(preset("midsize-ch4"))
+    part = cycle_part("us06", 0, 60)
+    sol = dp.solve_dp(mid, part, 0.55, n_soc=81, soc_range=(0.52, 0.58))
+    assert sol.planned_cycle is not part  # the trace cannot be followed here
+    again = replay(mid, part, sol.replay.actions, 0.55)
+    np.testing.assert_allclose(sol.replay.speed_error_mps, again.speed_error_mps, atol=1e-12)
+    np.testing.assert_allclose(sol.replay.soc, again.soc, rtol=0, atol=1e-15)
+    assert sol.replay.speed_error_mps.max() > 1.0
+
+
+def test_default_span_covers_a_distant_final_soc_target(pt, cycle_part):
+    """--dp-same-soc asks DP to end at a run's final SOC, which for the rule-based
+    controller can lie below SOC_0 - 0.1 (its protection threshold is 0.44): the default
+    grid must reach it rather than refuse it (or, with the target below the grid, make the
+    grid's bottom the constraint instead)."""
+    sl = cycle_part("udds", 160, 60)
+    sol = dp.solve_dp(pt, sl, 0.56, n_soc=101, soc_final_min=0.445)
+    assert sol.grid[0] < 0.445 < sol.grid[-1]
+    assert sol.soc_final >= 0.445 - 1e-4
+    assert sol.fuel_g <= dp.solve_dp(pt, sl, 0.56, n_soc=101).fuel_g

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -64,3 +66,34 @@ def test_step_interface(ctrl):
     assert state == rb.CHARGING and on and w > 0 and t > 0
     assert ctrl.observe_soc(0.56) == rb.MODE_NORMAL
     assert ctrl.decide(20.0, 50.0)[0] == rb.EV
+
+
+@pytest.mark.parametrize(
+    ("controller", "match"),
+    [
+        ({"soc_high": 0.95}, r"controller\.soc_high=0\.95 must lie below battery\.soc_max=0\.9"),
+        ({"soc_high": 0.9}, r"controller\.soc_high=0\.9 must lie below"),
+        ({"soc_low": 0.1, "soc_med": 0.15}, r"controller\.soc_med=0\.15 must lie above"),
+    ],
+)
+def test_thresholds_outside_the_battery_window_are_refused(controller, match):
+    """With SOC_high at or above the window's top the battery never reaches it: a run
+    starting in battery charging charged for the whole cycle (UDDS: 1369 s of state 5,
+    the SOC pinned at 0.9) without a word."""
+    v = preset("sedan-ch3")
+    bad = dataclasses.replace(v, controller=dataclasses.replace(v.controller, **controller))
+    with pytest.raises(ConfigError, match=match):
+        rb.MultiStateController(bad)
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("charge_power_w", 100e3), ("charge_power_w", 1e3), ("protection_power_w", 9e5)],
+)
+def test_engine_powers_off_the_line_are_refused(name, value):
+    """sedan-ch3's line delivers 8.5-75 kW: 100 kW of charging used to run at 75 kW and
+    1 kW at 8.5 kW without a word."""
+    v = preset("sedan-ch3")
+    bad = dataclasses.replace(v, controller=dataclasses.replace(v.controller, **{name: value}))
+    with pytest.raises(ConfigError, match=rf"controller\.{name}=.*outside the valid range"):
+        rb.MultiStateController(bad)
