@@ -160,7 +160,8 @@ def build_callbacks(
 ):
     """The callback list of a training run (SB3 ``CallbackList``) and its eval callback.
 
-    Order matters: evaluation first (it may save the best model and decide to stop), then
+    Order matters: the checkpoint's step mark first (it notes the count before the step's
+    evaluation), evaluation (it may save the best model and decide to stop), then
     the checkpoint (which records the evaluation state so a resume continues it), then the
     wall-clock budget, the training-episode logger, the actor hold (off-policy warm starts),
     the progress bar, and ``extra``.
@@ -253,29 +254,93 @@ def build_callbacks(
             return True
 
     class ResumableCheckpoint(BaseCallback):
-        """Every ``checkpoint_freq`` env steps save model, normaliser, replay buffer, state."""
+        """Every ``checkpoint_freq`` env steps save model, normaliser, replay buffer, state.
+
+        A checkpoint counts only the steps the saved run has learnt from, so a resume
+        neither loses nor repeats any. PPO learns from a rollout in the update after it and
+        its rollout buffer is not saved: the count is that of the last rollout whose update
+        has run (periodic saves happen at the start of a rollout). SAC and TD3 store a step
+        in the replay buffer after the callbacks have seen it: the count is that of the
+        steps stored. A save elsewhere (an exception, an early stop mid-rollout) records
+        that count and the evaluation state of the same moment; the model's parameters are
+        those of that moment too (no update runs in between). The uncounted steps are
+        collected again on resume.
+        """
 
         def __init__(self, eval_cb: HarnessEvalCallback) -> None:
             super().__init__()
             self.eval_cb = eval_cb
             self.last_saved = int((eval_state or {}).get("checkpoint_timesteps", 0))
+            # (timesteps, evaluation state) of the last moment every counted step was
+            # learnt from, and (PPO) of a rollout that ended but whose update has not run.
+            self._learnt: tuple[int, dict[str, Any]] | None = None
+            self._pending: tuple[int, dict[str, Any]] | None = None
+            self._off_policy = False
+
+        def _mark(self, lag: int = 0) -> tuple[int, dict[str, Any]]:
+            return int(self.model.num_timesteps) - lag, self.eval_cb.state()
+
+        def _on_training_start(self) -> None:
+            from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+            self._off_policy = isinstance(self.model, OffPolicyAlgorithm)
+            self._learnt, self._pending = self._mark(), None
+
+        def mark_step(self) -> None:
+            """At a step's callbacks, before its evaluation: the earlier steps are stored."""
+            if self._off_policy:
+                self._learnt = self._mark(lag=self.model.n_envs)
+
+        def _on_rollout_end(self) -> None:
+            if self._off_policy:  # every step of the rollout is in the replay buffer
+                self._learnt = self._mark()
+            else:  # learnt from once the update that follows has run
+                self._pending = self._mark()
+
+        def _promote(self) -> None:
+            if self._pending is not None:
+                self._learnt, self._pending = self._pending, None
+
+        def _on_rollout_start(self) -> None:
+            self._promote()
+            if self.model.num_timesteps - self.last_saved >= checkpoint_freq:
+                self.save()
+
+        def _on_training_end(self) -> None:
+            self._promote()
 
         def save(self) -> None:
-            save_model_with_normalizer(self.model, checkpoint_path, replay=save_replay)
-            self.last_saved = self.num_timesteps
+            model = self.model
+            timesteps, eval_state = self._learnt if self._learnt is not None else self._mark()
+            counted = model.num_timesteps
+            model.num_timesteps = timesteps  # saved with the parameters that learnt from it
+            try:
+                save_model_with_normalizer(model, checkpoint_path, replay=save_replay)
+            finally:
+                model.num_timesteps = counted
+            self.last_saved = timesteps
             state = {
-                "timesteps": self.num_timesteps,
+                "timesteps": timesteps,
                 "wall_s": clock.elapsed_s(),
                 "cpu_s": clock.cpu_s(),
-                "checkpoint_timesteps": self.num_timesteps,
-                **update_counts(self.model),
-                **self.eval_cb.state(),
+                "checkpoint_timesteps": timesteps,
+                **update_counts(model),
+                **eval_state,
             }
             write_json_atomic(checkpoint_path.with_suffix(".json"), state)
 
         def _on_step(self) -> bool:
-            if self.num_timesteps - self.last_saved >= checkpoint_freq:
-                self.save()
+            return True
+
+    class StepMark(BaseCallback):
+        """First in the list: lets the checkpoint note each step before it is evaluated."""
+
+        def __init__(self, checkpoint: ResumableCheckpoint) -> None:
+            super().__init__()
+            self.checkpoint = checkpoint
+
+        def _on_step(self) -> bool:
+            self.checkpoint.mark_step()
             return True
 
     class WallClockBudget(BaseCallback):
@@ -359,7 +424,7 @@ def build_callbacks(
 
     eval_cb = HarnessEvalCallback()
     ckpt_cb = ResumableCheckpoint(eval_cb)
-    items = [eval_cb, ckpt_cb, WallClockBudget(), EpisodeLogger()]
+    items = [StepMark(ckpt_cb), eval_cb, ckpt_cb, WallClockBudget(), EpisodeLogger()]
     if actor_hold_steps > 0 or actor_lr_scale != 1.0:
         items.append(ActorHold())
     if progress_total:

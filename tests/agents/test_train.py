@@ -138,7 +138,13 @@ def test_interrupted_run_resumes_without_losing_history(tmp_path, short_cycle_cs
     with pytest.raises(_Crash):
         _run(spec, callbacks=[_crash_after(crash_at)])
     state = json.loads((tmp_path / "run" / "checkpoints" / "last.json").read_text())
-    assert state["timesteps"] >= crash_at
+    # the checkpoint counts the steps learnt from: PPO's last rollout whose update ran
+    # (2 envs x 64 steps, 2 epochs each), SAC's steps in the replay buffer
+    if algo == "ppo":
+        assert state["timesteps"] == 512 and state["gradient_updates"] == 8
+    else:
+        assert state["timesteps"] == crash_at - 1
+        assert state["gradient_updates"] == state["timesteps"] - 100  # learning_starts=100
     before = read_history(tmp_path / "run" / "eval_history.csv")
     assert before, "evaluations before the crash are kept"
     card = _run(make_spec(algo, tmp_path / "run", short_cycle_csv, total), resume=True)
@@ -149,8 +155,39 @@ def test_interrupted_run_resumes_without_losing_history(tmp_path, short_cycle_cs
     assert evals == list(range(1, len(after) + 1))
     assert steps == sorted(steps) and len(set(steps)) == len(steps)
     assert len(after) > len(before)
-    assert card["timesteps"] == pytest.approx(total, abs=spec.config.n_envs * 64)
     assert card["wall_s"] >= state["wall_s"]
+    # no step lost or repeated: the same counts as the run that was never interrupted
+    whole = _run(make_spec(algo, tmp_path / "whole", short_cycle_csv, total))
+    for key in ("timesteps", "gradient_updates", "actor_updates"):
+        assert card[key] == whole[key], key
+    assert card["timesteps"] == total
+    if algo == "sac":
+        import pickle
+
+        with open(tmp_path / "run" / "checkpoints" / "last.replay_buffer.pkl", "rb") as fh:
+            assert pickle.load(fh).pos == total  # every step stored once
+
+
+def test_a_killed_run_resumes_from_its_periodic_checkpoint_losing_no_update(
+    tmp_path, short_cycle_csv, make_spec
+):
+    """A kill leaves the last periodic checkpoint: it holds every update its steps imply."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    seen = []
+
+    class ReadCheckpoint(BaseCallback):  # what a kill at this step would leave
+        def _on_step(self) -> bool:
+            path = tmp_path / "run" / "checkpoints" / "last.json"
+            if path.is_file():
+                state = json.loads(path.read_text())
+                seen.append((state["timesteps"], state["gradient_updates"]))
+            return True
+
+    # 2 envs x 64 steps per rollout, 2 epochs per update, a checkpoint every 256 steps
+    _run(make_spec("ppo", tmp_path / "run", short_cycle_csv, 1024), callbacks=[ReadCheckpoint()])
+    assert {s for s, _ in seen} == {256, 512, 768}
+    assert all(updates == 2 * steps // 128 for steps, updates in seen), sorted(set(seen))
 
 
 def test_a_finished_run_refuses_to_be_overwritten(tmp_path, short_cycle_csv, make_spec):
