@@ -65,11 +65,17 @@ ROW_KEYS = (
 
 @dataclass
 class Episode:
-    """One policy on one cycle: the summary row and the per-step traces."""
+    """One policy on one cycle: the summary row, the per-step traces and the vehicle driven.
+
+    ``vehicle`` is the run's :class:`~hevgym.params.VehicleParams` (the figures draw its
+    engine map); ``row["vehicle"]`` is only its name, which a YAML vehicle need not share
+    with any preset.
+    """
 
     row: dict[str, Any]
     time_s: np.ndarray
     traces: dict[str, np.ndarray] = field(default_factory=dict)
+    vehicle: Any = None
 
 
 def _load_agent(algo: str, path: str):
@@ -278,6 +284,7 @@ def compare(
                 100.0 * sol.fuel_g / row["fuel_g"] if row["fuel_g"] > 0 else None
             )
         ep.row = row
+        ep.vehicle = base.vehicle
         episodes.append(ep)
         if on_row is not None:
             on_row(row)
@@ -391,7 +398,7 @@ def plot_comparison(episodes: Sequence[Episode], directory: str | Path) -> list[
             ax.legend(fontsize=8)
             written.append(save_figure(fig, out_dir / f"{safe}_{kind}.png", dpi=120))
 
-        veh = load_vehicle(eps[0].row["vehicle"])
+        veh = eps[0].vehicle if eps[0].vehicle is not None else load_vehicle(eps[0].row["vehicle"])
         eng = veh.engine
         w = np.linspace(eng.idle_speed_rad_s, eng.max_speed_rad_s, 120)
         t_max = engine_model.wot_torque_nm(eng, w)

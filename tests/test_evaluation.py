@@ -35,3 +35,22 @@ def test_cli_bad_inputs(tmp_path, capsys):
     missing = tmp_path / "none.zip"
     assert main(["compare", "--policies", f"ppo:{missing}", "--cycles", "udds"]) == 2
     assert "no such model file" in capsys.readouterr().err
+
+
+def test_figures_of_a_yaml_vehicle_draw_its_own_engine(tmp_path):
+    """A vehicle from YAML need not be named as a preset: the figures use the run's own."""
+    import yaml
+
+    from hevgym import cycles
+    from hevgym.params import preset
+
+    data = preset("sedan-ch3").to_dict()
+    data["name"] = "my-sedan"  # no preset of that name
+    path = tmp_path / "my-sedan.yaml"
+    path.write_text(yaml.safe_dump(data))
+    udds = cycles.load("udds")
+    head = cycles.DriveCycle("udds60", udds.time_s[:61], udds.speed_mps[:61])
+    (ep,) = evaluation.compare("EECVT-UDDS-v0", ["rule"], [head], vehicle=str(path), progress=False)
+    assert ep.row["vehicle"] == "my-sedan" and ep.vehicle.name == "my-sedan"
+    figs = evaluation.plot_comparison([ep], tmp_path / "plots")
+    assert [p.name for p in figs] == ["udds60_soc.png", "udds60_fuel.png", "udds60_bsfc.png"]
