@@ -94,14 +94,14 @@ class EECVTVectorEnv(VectorEnv):
         # The keyword arguments are hevgym.envs._common.ENV_ARGUMENTS (the signature below).
         from hevgym import metrics
 
-        check_range("num_envs", num_envs, 1, 1e7)
+        _check_count("num_envs", num_envs, 1e7)
         if render_mode is not None:
             raise ConfigError(
                 f"render_mode={render_mode!r}: the vector env does not render; render a "
                 "single EECVTEnv (gym.make) instead"
             )
         if max_episode_steps is not None:
-            check_range("max_episode_steps", max_episode_steps, 1, None)
+            _check_count("max_episode_steps", max_episode_steps, None)
         if kwargs.get("fidelity") == "dynamic":
             raise ConfigError(
                 "fidelity='dynamic' is not available in the vector env: the dynamic model "
@@ -206,7 +206,14 @@ class EECVTVectorEnv(VectorEnv):
             if self._rngs is None:
                 self._rngs = [seeding.np_random()[0] for _ in range(n)]
         else:
-            seeds = [seed + i for i in range(n)] if isinstance(seed, int) else list(seed)
+            if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+                seeds = [int(seed) + i for i in range(n)]
+            elif isinstance(seed, (list, tuple)):
+                seeds = list(seed)
+            else:
+                raise ConfigError(
+                    f"seed={seed!r} must be None, an integer >= 0 or a list of {n} of them"
+                )
             if len(seeds) != n:
                 raise ConfigError(f"seed list has {len(seeds)} entries; num_envs={n}")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
@@ -345,6 +352,13 @@ class EECVTVectorEnv(VectorEnv):
             power, self._soc, self._engine_on, self._engine_power, self._k / self._n, grade,
             preview,
         )  # fmt: skip
+
+
+def _check_count(name: str, value: Any, high: float | None) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is a whole number in [1, high]."""
+    check_range(name, value, 1, high)
+    if isinstance(value, bool) or float(value) != int(float(value)):
+        raise ConfigError(f"{name}={value!r} must be a whole number")
 
 
 # The signature tools show: num_envs, max_episode_steps, the shared keyword arguments of

@@ -118,6 +118,27 @@ def test_vector_env_errors_and_pickling():
     np.testing.assert_array_equal(x[1], y[1])
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"num_envs": 2.5}, r"num_envs=2\.5 must be a whole number"),
+        ({"num_envs": True}, "num_envs=True must be a whole number"),
+        ({"num_envs": 0}, r"num_envs=0 is outside the valid range \[1, "),
+        ({"num_envs": 2, "max_episode_steps": 7.5}, "max_episode_steps=7.5 must be a whole"),
+    ],
+)
+def test_counts_that_are_not_whole_numbers_are_refused(kwargs, match):
+    with pytest.raises(ConfigError, match=match):
+        EECVTVectorEnv(**kwargs)
+
+
+@pytest.mark.parametrize("seed", [1.5, "3", True])
+def test_a_seed_that_is_not_an_integer_or_list_is_refused_naming_it(seed):
+    venv = EECVTVectorEnv(num_envs=2)
+    with pytest.raises(ConfigError, match=f"seed={seed!r} must be None, an integer"):
+        venv.reset(seed=seed)
+
+
 def test_random_actions_every_id_no_exception_no_nan(check_finite_info):
     """2 x 10^4 env-steps of random (partly out-of-range) actions across all ids and seeds.
 
