@@ -198,7 +198,7 @@ ENV_ARGUMENTS: tuple[EnvArgument, ...] = (
                 "w_s of the quadratic reward [g/s]"),
     EnvArgument("preview_s", 10.0, "float", "10.0",
                 "reference-speed preview horizon [s] (0: none)"),
-    EnvArgument("preview_step_s", None, "float", "max(1 s, dt_s)",
+    EnvArgument("preview_step_s", None, "float", "the multiple of dt_s nearest 1 s, >= dt_s",
                 "preview spacing, a multiple of dt_s"),
     EnvArgument("random_cycle_s", 1000.0, "float", "1000.0", "length of synthetic cycles [s]"),
     EnvArgument("action_type", "power", "str", '"power"', 'or "engine_speed_torque"'),

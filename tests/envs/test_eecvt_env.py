@@ -240,6 +240,11 @@ def test_preview_never_reaches_beyond_preview_s(short_udds):
     env2 = EECVTEnv(cycle=short_udds, dt_s=2.0, preview_s=10.0)
     assert env2.observation_space.shape == (len(C.BASE_ROWS) + 5,)
     assert env2.config.preview_step_s == 2.0
+    # the default spacing is the multiple of dt_s nearest 1 s (as the Arguments table says)
+    for dt, step in ((0.5, 1.0), (0.4, 0.8), (0.7, 0.7), (0.3, 0.9)):
+        cfg = EECVTEnv(cycle=short_udds, dt_s=dt).config
+        assert cfg.preview_step_s == pytest.approx(step), dt
+    assert "nearest 1 s" in EECVTEnv.__doc__
 
 
 def test_single_env_observation_equals_the_batch_one_bit_for_bit():
