@@ -199,10 +199,14 @@ class EECVTEnv(gym.Env):
         idx = np.minimum(np.arange(n + 1)[:, None] + self._offsets[None, :], n)
         preview = C.preview_rows(v[idx], self._low, self._high)
         entry = (cycle, rows, preview, v.tolist(), g.tolist())
-        if self.config.cycle_choices is not None:  # fixed cycles: keep; random: only the last
-            self._tables[key] = entry
-        else:
-            self._tables = {key: entry}
+        # The env's own cycles are kept; of any other (synthetic, or a reset option's) only
+        # the last, so resetting on fresh cycles does not grow memory without bound.
+        choices = self.config.cycle_choices or ()
+        if not any(cycle is c for c in choices):
+            self._tables = {
+                k: e for k, e in self._tables.items() if any(e[0] is c for c in choices)
+            }
+        self._tables[key] = entry
         return entry
 
     # --- gymnasium API -----------------------------------------------------------------------

@@ -404,6 +404,20 @@ def test_reset_options_and_step_before_reset(short_udds):
         env.reset(options={"soc": 0.5})
 
 
+def test_resets_on_fresh_option_cycles_keep_only_the_last_tables(short_udds):
+    from hevgym import cycles
+
+    env = EECVTEnv(cycle=[short_udds, "hwfet"])
+    for seed in range(6):  # e.g. a new synthetic route every episode
+        route = cycles.synthesize(60.0, np.random.default_rng(seed))
+        env.reset(options={"cycle": route})
+        assert env.cycle is route
+        env.step(np.array([0.0]))
+    assert len(env._tables) <= 3  # the two own cycles (once drawn) and the last route
+    env.reset(options={"cycle": short_udds})  # the env's own cycles stay cached
+    assert env.cycle is env.config.cycle_choices[0]
+
+
 def test_render_rgb_array_and_human(short_udds):
     env = EECVTEnv(cycle=short_udds, render_mode="rgb_array")
     env.reset(seed=0)
