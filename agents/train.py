@@ -16,8 +16,9 @@ statistics, replay buffer, evaluation state and wall time are restored and the h
 written after that checkpoint are dropped, so the history continues without gaps or
 duplicates. A checkpoint counts only the steps its model has learnt from (PPO: up to the
 last rollout whose update ran; SAC/TD3: the steps in the replay buffer), so a resumed run
-makes the same number of updates over the same number of steps as an uninterrupted one. An exception during training (Ctrl-C, SIGTERM, a failing callback) saves the
-checkpoint before propagating. Fresh runs with the same seed are reproducible on one
+makes the same number of updates over the same number of steps as an uninterrupted one.
+An exception during training (Ctrl-C, SIGTERM, a failing callback) saves the checkpoint
+before propagating. Fresh runs with the same seed are reproducible on one
 machine (torch on CPU with a fixed thread count); a resumed run continues the same
 statistics but not the same random streams.
 """
