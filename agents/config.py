@@ -26,6 +26,42 @@ from hevgym.errors import ConfigError, UnknownKeyError, check_range
 ALGORITHMS = ("ppo", "sac", "td3")
 OFF_POLICY = ("sac", "td3")
 
+#: Numeric SB3 hyper-parameters and their valid ranges (low, high, whole number): SB3 takes
+#: e.g. a discount above 1 or a negative learning rate without a word.
+HYPERPARAM_RANGES: dict[str, tuple[float, float | None, bool]] = {
+    "learning_rate": (1e-12, None, False),
+    "gamma": (0.0, 1.0, False),
+    "gae_lambda": (0.0, 1.0, False),
+    "tau": (0.0, 1.0, False),
+    "n_steps": (1, None, True),
+    "batch_size": (1, None, True),
+    "n_epochs": (1, None, True),
+    "buffer_size": (1, None, True),
+    "learning_starts": (0, None, True),
+    "policy_delay": (1, None, True),
+    "vf_coef": (0.0, None, False),
+    "max_grad_norm": (0.0, None, False),
+    "target_policy_noise": (0.0, None, False),
+    "target_noise_clip": (0.0, None, False),
+}
+
+
+def check_whole(name: str, value: Any, low: float, high: float | None) -> None:
+    """Raise :class:`ConfigError` unless ``value`` is a whole number in [low, high]."""
+    check_range(name, value, low, high)
+    if isinstance(value, bool) or float(value) != int(float(value)):
+        raise ConfigError(f"{name}={value!r} must be a whole number")
+
+
+def check_hyperparam_values(hyperparams: dict[str, Any]) -> None:
+    """Range-check the numeric hyper-parameters of :data:`HYPERPARAM_RANGES` (a schedule
+    or SB3's string forms, e.g. SAC's ``ent_coef="auto"``, are left to SB3)."""
+    for key, (low, high, whole) in HYPERPARAM_RANGES.items():
+        value = hyperparams.get(key)
+        if value is None or callable(value) or isinstance(value, str):
+            continue
+        (check_whole if whole else check_range)(f"hyperparams.{key}", value, low, high)
+
 
 def _strict(cls, data: dict[str, Any], where: str) -> dict[str, Any]:
     if not isinstance(data, dict):
@@ -142,7 +178,7 @@ class AgentConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGORITHMS:
             raise ConfigError(f"algo={self.algo!r} is not one of {list(ALGORITHMS)}")
-        check_range("n_envs", self.n_envs, 1, 256)
+        check_whole("n_envs", self.n_envs, 1, 256)
         check_range("checkpoint_freq", self.checkpoint_freq, 1, None)
         if self.init_action is not None:
             check_range("init_action", self.init_action, -1.0, 1.0)
@@ -162,6 +198,7 @@ class AgentConfig:
                 raise ConfigError(f"{name} must be a mapping")
         if "seed" in self.hyperparams or "env" in self.hyperparams:
             raise ConfigError("hyperparams may not set 'seed' or 'env' (use --seed / --env)")
+        check_hyperparam_values(self.hyperparams)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> AgentConfig:

@@ -56,6 +56,33 @@ def test_out_of_range_values_name_the_field():
         load_config("ppo").with_overrides({"nope": 1})
 
 
+@pytest.mark.parametrize(
+    ("override", "match"),
+    [
+        (
+            {"hyperparams.gamma": 1.5},
+            r"hyperparams\.gamma=1\.5 is outside the valid range \[0, 1\]",
+        ),
+        ({"hyperparams.learning_rate": -1e-4}, r"hyperparams\.learning_rate=-0\.0001 is outside"),
+        ({"hyperparams.n_steps": 0}, r"hyperparams\.n_steps=0 is outside the valid range \[1, "),
+        ({"hyperparams.batch_size": 64.5}, r"hyperparams\.batch_size=64\.5 must be a whole"),
+        ({"hyperparams.gae_lambda": -0.1}, r"hyperparams\.gae_lambda=-0\.1 is outside"),
+        ({"n_envs": 2.5}, r"n_envs=2\.5 must be a whole number"),
+    ],
+)
+def test_hyperparameter_values_out_of_range_name_the_field(override, match):
+    with pytest.raises(ConfigError, match=match):
+        load_config("ppo").with_overrides(override)
+
+
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_off_policy_hyperparameter_ranges(algo):
+    with pytest.raises(ConfigError, match=r"hyperparams\.tau=2 is outside"):
+        load_config(algo).with_overrides({"hyperparams.tau": 2})
+    with pytest.raises(ConfigError, match=r"hyperparams\.learning_starts=-1 is outside"):
+        load_config(algo).with_overrides({"hyperparams.learning_starts": -1})
+
+
 def test_override_parsing_reads_yaml_values():
     assert parse_override("hyperparams.learning_rate=1e-4") == ("hyperparams.learning_rate", 1e-4)
     assert parse_override("policy_kwargs.net_arch=[32, 32]") == (
