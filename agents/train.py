@@ -92,6 +92,8 @@ class RunSpec:
         if self.eval_cycles is None:
             self.eval_cycles = list(self.config.eval.cycles)
         self.eval_cycles = [str(c) for c in self.eval_cycles]
+        _check_cycles("cycles", self.cycles)
+        _check_cycles("eval_cycles", self.eval_cycles)
 
     def to_dict(self) -> dict[str, Any]:
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -107,6 +109,18 @@ class RunSpec:
             raise ConfigError(f"run spec: unknown key(s) {unknown}")
         data["config"] = AgentConfig.from_dict(data["config"])
         return cls(**data)
+
+
+def _check_cycles(field_name: str, names: list[str]) -> None:
+    """Resolve every cycle now: a misspelt evaluation cycle would otherwise surface only at
+    the first evaluation, ``eval.freq`` steps into the run."""
+    from agents.factories import resolve_cycle
+
+    for name in names:
+        try:
+            resolve_cycle(name)
+        except (ValueError, OSError) as exc:  # ConfigError, CycleFileError, no such file
+            raise ConfigError(f"{field_name}: cycle {name!r} cannot be loaded: {exc}") from None
 
 
 class RunDir:

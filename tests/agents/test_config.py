@@ -83,6 +83,18 @@ def test_off_policy_hyperparameter_ranges(algo):
         load_config(algo).with_overrides({"hyperparams.learning_starts": -1})
 
 
+def test_a_run_refuses_a_cycle_it_cannot_load_before_training(tmp_path):
+    from agents.train import RunSpec
+
+    for field in ("cycles", "eval_cycles"):
+        with pytest.raises(ConfigError, match=f"{field}: cycle 'udds_typo.csv' cannot be loaded"):
+            RunSpec(algo="ppo", env_id="EECVT-UDDS-v0", timesteps=10, seed=0,
+                    out=str(tmp_path), **{field: ["udds_typo.csv"]})  # fmt: skip
+    with pytest.raises(ConfigError, match="eval_cycles: cycle 'mars' cannot be loaded"):
+        RunSpec(algo="ppo", env_id="EECVT-UDDS-v0", timesteps=10, seed=0, out=str(tmp_path),
+                eval_cycles=["udds", "mars"])  # fmt: skip
+
+
 def test_override_parsing_reads_yaml_values():
     assert parse_override("hyperparams.learning_rate=1e-4") == ("hyperparams.learning_rate", 1e-4)
     assert parse_override("policy_kwargs.net_arch=[32, 32]") == (
