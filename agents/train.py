@@ -375,9 +375,11 @@ def run(
                 progress_bar=False,
             )
         except BaseException:
-            ckpt_cb.save()  # keep what was learnt; `--resume` continues from here
+            if getattr(ckpt_cb, "model", None) is not None:  # learning had started
+                ckpt_cb.save()  # keep what was learnt; `--resume` continues from here
             raise
-    ckpt_cb.save()
+        ckpt_cb.save()
+    # else: a finished run resumed with no more steps; its checkpoint is already the last
     from agents.callbacks import save_model_with_normalizer
     from agents.factories import get_vecnormalize
     from agents.policy import AgentPolicy, ObsNormalizer

@@ -198,6 +198,9 @@ def test_a_finished_run_refuses_to_be_overwritten(tmp_path, short_cycle_csv, mak
         _run(make_spec("ppo", tmp_path / "run", short_cycle_csv, 256))
     with pytest.raises(ConfigError, match="seed"):
         _run(make_spec("ppo", tmp_path / "run", short_cycle_csv, 512, seed=1), resume=True)
+    # resuming the finished run with no steps left rebuilds its card and trains nothing
+    card = _run(make_spec("ppo", tmp_path / "run", short_cycle_csv, 256), resume=True)
+    assert card["timesteps"] == 256 and card["gradient_updates"] == 4
 
 
 def test_cli_trains_and_resumes(tmp_path, short_cycle_csv, make_spec):
