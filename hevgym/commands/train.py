@@ -46,6 +46,28 @@ def build_spec(args: argparse.Namespace):
                 raise ConfigError(
                     f"--resume: {key}={value!r} differs from the run's {getattr(saved, key)!r}"
                 )
+        # The run's cycles and configuration are fixed: options that would change them are
+        # refused rather than ignored (the same values, e.g. the original command, pass).
+        if cycles and cycles != saved.cycles:
+            raise ConfigError(
+                f"--resume: --cycles/--cycle-file {cycles!r} differ from the run's {saved.cycles!r}"
+            )
+        eval_cycles = _split(args.eval_cycles)
+        if eval_cycles and eval_cycles != saved.eval_cycles:
+            raise ConfigError(
+                f"--resume: --eval-cycles {eval_cycles!r} differ from the run's "
+                f"{saved.eval_cycles!r}"
+            )
+        if args.config is not None or overrides:
+            config = load_config(args.config) if args.config is not None else saved.config
+            if overrides:
+                config = config.with_overrides(overrides)
+            new, old = config.to_dict(), saved.config.to_dict()
+            if new != old:
+                changed = ", ".join(sorted(k for k, v in new.items() if v != old.get(k)))
+                raise ConfigError(
+                    f"--resume: --config/--set change the run's configuration ({changed})"
+                )
         if args.timesteps is not None:
             saved.timesteps = args.timesteps
         if args.max_wall_s is not None:

@@ -220,6 +220,16 @@ def test_cli_trains_and_resumes(tmp_path, short_cycle_csv, make_spec):
     )
     assert json.loads((out / "model.json").read_text())["timesteps"] == 512
     assert main(["train", "--out", str(out), "--resume", "--seed", "5"]) == 2  # named error
+    # options that would change the run are refused, not ignored; the original ones pass
+    resume = ["train", "--out", str(out), "--resume", "--no-progress"]
+    for extra in (
+        ["--set", "hyperparams.learning_rate=1e-5"],
+        ["--cycles", "udds"],
+        ["--eval-cycles", "udds"],
+        ["--config", "sac"],
+    ):
+        assert main([*resume, *extra]) == 2, extra
+    assert main([*args, "--resume"]) == 0  # the original command, resumed: nothing to do
 
 
 def test_ship_copies_the_best_checkpoint_with_normaliser_and_card(
