@@ -188,7 +188,8 @@ ENV_ARGUMENTS: tuple[EnvArgument, ...] = (
     EnvArgument("soc_init", None, "float or (low, high)", "vehicle's soc_initial",
                 "initial SOC or its range"),
     EnvArgument("soc_target", None, "float", "soc_init",
-                "SOC of soc_error and the quadratic reward"),
+                "SOC of soc_error and the quadratic reward (for a soc_init range: the "
+                "vehicle's soc_initial)"),
     EnvArgument("fidelity", "quasi-static", "str", '"quasi-static"',
                 '"dynamic": flexible shafts, FOC (dt_s: 10 ms steps)'),
     EnvArgument("reward", "equivalent_fuel", "str", '"equivalent_fuel"',

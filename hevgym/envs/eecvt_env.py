@@ -110,8 +110,9 @@ class EECVTEnv(gym.Env):
     At the end ``info["episode_summary"]`` holds ``mpg_soc_corrected_eq330``, ``mpg``,
     ``fuel_g``, ``fuel_soc_corrected_g``, ``distance_m``, ``distance_ref_m``,
     ``soc_initial``, ``soc_final``, ``eta_d_g``, ``max_speed_error_mps``, ``steps``,
-    ``duration_s``, ``episode_return`` and the sum of every reward term (computed with
-    :mod:`hevgym.metrics`).
+    ``duration_s``, ``episode_return``, the sum of every reward term (``reward_fuel_sum``,
+    ``reward_soc_sum``, ``reward_speed_sum``; computed with :mod:`hevgym.metrics`) and
+    ``cycle`` (the name of the cycle driven).
 
     ## Info
 
