@@ -904,15 +904,28 @@ _ = MODE_NAMES  # re-exported for callers labelling the mode signal
 
 
 def repeat_ends(traj: Trajectory) -> np.ndarray:
-    """Indices (into the step arrays) of the last step of each repetition of the cycle."""
-    n_base = traj.base_cycle.n_steps
+    """Indices (into the step arrays) of the last step of each repetition of the cycle.
+
+    :meth:`DriveCycle.concat` joins the copies with one step of the base cycle's last
+    interval, counted here with the repetition it follows: copy ``r`` ends at
+    ``t0 + (r + 1) (D + dt_join)``, the last one at the cycle's end. The boundaries are found
+    by time, so a run resampled to another ``dt_s`` splits at the same instants (to the
+    nearest step end where ``dt_s`` does not divide the period).
+    """
     k = traj.repeat
-    # concat() inserts one joining step between repetitions (see DriveCycle.concat).
-    per = (len(traj) + 1) // k if k > 1 else len(traj)
-    ends = np.array([(r + 1) * per - 1 for r in range(k)])
-    ends[-1] = len(traj) - 1
-    if k > 1 and per not in (n_base, n_base + 1):
-        raise ConfigError(f"cannot split a run of {len(traj)} steps into {k} repeats")
+    n = len(traj)
+    if k == 1:
+        return np.array([n - 1])
+    t_base = traj.base_cycle.time_s
+    join = float(t_base[-1] - t_base[-2]) if t_base.size > 1 else 1.0
+    period = float(t_base[-1] - t_base[0]) + join
+    t_end = np.asarray(traj.signals["time_s"], dtype=float)  # each step's end time
+    targets = float(traj.cycle.time_s[0]) + period * np.arange(1, k)
+    after = np.clip(np.searchsorted(t_end, targets), 1, n - 1)
+    nearer = np.abs(t_end[after - 1] - targets) <= np.abs(t_end[after] - targets)
+    ends = np.append(np.where(nearer, after - 1, after), n - 1)
+    if np.any(np.diff(ends) <= 0):
+        raise ConfigError(f"cannot split a run of {n} steps into {k} repeats")
     return ends
 
 

@@ -89,6 +89,19 @@ def test_three_hwfet_soc_band(sedan):
         assert np.any(traj.state[a : b + 1] == 5)
 
 
+def test_repeats_split_at_the_same_instants_at_any_step(sedan):
+    """The copies end at the same times whatever ``dt_s`` the run was resampled to."""
+    native = hevgym.simulate(sedan, "udds", mode="backward", repeat=3)
+    t_native = native.time_s[sim.repeat_ends(native)]
+    np.testing.assert_array_equal(t_native, [1370.0, 2740.0, 4109.0])  # joins go with the copy
+    for dt in (0.5, 2.0):
+        traj = hevgym.simulate(sedan, "udds", mode="backward", repeat=3, dt_s=dt)
+        ends = sim.repeat_ends(traj)
+        np.testing.assert_allclose(traj.time_s[ends], t_native, atol=dt / 2)
+    conv = sim.conventional_mpg(sedan, "hwfet", repeats=3, mode="backward", dt_s=0.5)
+    assert np.isfinite(conv["mpg_conventional"]) and len(conv["soc_end"]) == 3
+
+
 def test_corrected_mpg_close_to_conventional(sedan):
     """Table 3.7: SOC-corrected vs charge-balanced MPG (seed: within 2.2 %).
 
