@@ -14,8 +14,11 @@ A run directory holds::
 ``run(spec, resume=True)`` continues from ``checkpoints/last.zip``: the model, normaliser
 statistics, replay buffer, evaluation state and wall time are restored and the history rows
 written after that checkpoint are dropped, so the history continues without gaps or
-duplicates. An exception during training (Ctrl-C, SIGTERM, a failing callback) saves the
-checkpoint before propagating. Fresh runs with the same seed are reproducible on one
+duplicates. A checkpoint counts only the steps its model has learnt from (PPO: up to the
+last rollout whose update ran; SAC/TD3: the steps in the replay buffer), so a resumed run
+makes the same number of updates over the same number of steps as an uninterrupted one.
+An exception during training (Ctrl-C, SIGTERM, a failing callback) saves the checkpoint
+before propagating. Fresh runs with the same seed are reproducible on one
 machine (torch on CPU with a fixed thread count); a resumed run continues the same
 statistics but not the same random streams.
 """
@@ -89,6 +92,8 @@ class RunSpec:
         if self.eval_cycles is None:
             self.eval_cycles = list(self.config.eval.cycles)
         self.eval_cycles = [str(c) for c in self.eval_cycles]
+        _check_cycles("cycles", self.cycles)
+        _check_cycles("eval_cycles", self.eval_cycles)
 
     def to_dict(self) -> dict[str, Any]:
         out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -104,6 +109,18 @@ class RunSpec:
             raise ConfigError(f"run spec: unknown key(s) {unknown}")
         data["config"] = AgentConfig.from_dict(data["config"])
         return cls(**data)
+
+
+def _check_cycles(field_name: str, names: list[str]) -> None:
+    """Resolve every cycle now: a misspelt evaluation cycle would otherwise surface only at
+    the first evaluation, ``eval.freq`` steps into the run."""
+    from agents.factories import resolve_cycle
+
+    for name in names:
+        try:
+            resolve_cycle(name)
+        except (ValueError, OSError) as exc:  # ConfigError, CycleFileError, no such file
+            raise ConfigError(f"{field_name}: cycle {name!r} cannot be loaded: {exc}") from None
 
 
 class RunDir:
@@ -358,9 +375,11 @@ def run(
                 progress_bar=False,
             )
         except BaseException:
-            ckpt_cb.save()  # keep what was learnt; `--resume` continues from here
+            if getattr(ckpt_cb, "model", None) is not None:  # learning had started
+                ckpt_cb.save()  # keep what was learnt; `--resume` continues from here
             raise
-    ckpt_cb.save()
+        ckpt_cb.save()
+    # else: a finished run resumed with no more steps; its checkpoint is already the last
     from agents.callbacks import save_model_with_normalizer
     from agents.factories import get_vecnormalize
     from agents.policy import AgentPolicy, ObsNormalizer

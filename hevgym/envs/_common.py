@@ -188,7 +188,8 @@ ENV_ARGUMENTS: tuple[EnvArgument, ...] = (
     EnvArgument("soc_init", None, "float or (low, high)", "vehicle's soc_initial",
                 "initial SOC or its range"),
     EnvArgument("soc_target", None, "float", "soc_init",
-                "SOC of soc_error and the quadratic reward"),
+                "SOC of soc_error and the quadratic reward (for a soc_init range: the "
+                "vehicle's soc_initial)"),
     EnvArgument("fidelity", "quasi-static", "str", '"quasi-static"',
                 '"dynamic": flexible shafts, FOC (dt_s: 10 ms steps)'),
     EnvArgument("reward", "equivalent_fuel", "str", '"equivalent_fuel"',
@@ -198,7 +199,7 @@ ENV_ARGUMENTS: tuple[EnvArgument, ...] = (
                 "w_s of the quadratic reward [g/s]"),
     EnvArgument("preview_s", 10.0, "float", "10.0",
                 "reference-speed preview horizon [s] (0: none)"),
-    EnvArgument("preview_step_s", None, "float", "max(1 s, dt_s)",
+    EnvArgument("preview_step_s", None, "float", "the multiple of dt_s nearest 1 s, >= dt_s",
                 "preview spacing, a multiple of dt_s"),
     EnvArgument("random_cycle_s", 1000.0, "float", "1000.0", "length of synthetic cycles [s]"),
     EnvArgument("action_type", "power", "str", '"power"', 'or "engine_speed_torque"'),

@@ -240,6 +240,11 @@ def test_preview_never_reaches_beyond_preview_s(short_udds):
     env2 = EECVTEnv(cycle=short_udds, dt_s=2.0, preview_s=10.0)
     assert env2.observation_space.shape == (len(C.BASE_ROWS) + 5,)
     assert env2.config.preview_step_s == 2.0
+    # the default spacing is the multiple of dt_s nearest 1 s (as the Arguments table says)
+    for dt, step in ((0.5, 1.0), (0.4, 0.8), (0.7, 0.7), (0.3, 0.9)):
+        cfg = EECVTEnv(cycle=short_udds, dt_s=dt).config
+        assert cfg.preview_step_s == pytest.approx(step), dt
+    assert "nearest 1 s" in EECVTEnv.__doc__
 
 
 def test_single_env_observation_equals_the_batch_one_bit_for_bit():
@@ -397,6 +402,20 @@ def test_reset_options_and_step_before_reset(short_udds):
     assert env.cycle is short_udds and info["soc"] == 0.6
     with pytest.raises(ConfigError, match="unknown reset option"):
         env.reset(options={"soc": 0.5})
+
+
+def test_resets_on_fresh_option_cycles_keep_only_the_last_tables(short_udds):
+    from hevgym import cycles
+
+    env = EECVTEnv(cycle=[short_udds, "hwfet"])
+    for seed in range(6):  # e.g. a new synthetic route every episode
+        route = cycles.synthesize(60.0, np.random.default_rng(seed))
+        env.reset(options={"cycle": route})
+        assert env.cycle is route
+        env.step(np.array([0.0]))
+    assert len(env._tables) <= 3  # the two own cycles (once drawn) and the last route
+    env.reset(options={"cycle": short_udds})  # the env's own cycles stay cached
+    assert env.cycle is env.config.cycle_choices[0]
 
 
 def test_render_rgb_array_and_human(short_udds):
