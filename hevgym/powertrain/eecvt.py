@@ -660,7 +660,7 @@ class EECVT:
         engine_torque_nm: np.ndarray,
         dt_s: np.ndarray,
     ) -> np.ndarray:
-        """Shaft torque the powertrain cannot supply for ``demand`` [N m] (batches only).
+        """Shaft torque the powertrain cannot supply for ``demand`` [N m].
 
         The demand's shaft torque less what machine B, the engine and the brakes give once
         every limit applies (the engine's and A's envelopes, B's bounds, the battery window

@@ -75,6 +75,10 @@ def _shortfall_leaves(v0, v1, t_b):
     return (*achieved, t_b_new, t_brk)
 
 
+def _unmet(v0, v1, grade, soc, on, w, t):
+    return PT.unmet_torque(PT.demand(v0, v1, 1.0, grade), soc, on, w, t, np.asarray(1.0))
+
+
 CASES = {
     "road.road_load": (lambda m, v, g, dr: road.road_load(SEDAN.body, m, v, g, dr),
                        [np.full(N, SEDAN.mass_kg), SPEED, GRADE, _u(0.0, 0.5)]),
@@ -129,6 +133,7 @@ CASES = {
                                                        np.asarray(1.0)),
         [V0, GRADE, _u(0, 400)]),
     "EECVT.apply_shortfall": (_shortfall_leaves, [V0, V1, _u(0, 300)]),
+    "EECVT.unmet_torque": (_unmet, [V0, V1, GRADE, STEP_SOC, ON, STEP_W, STEP_T]),
     "EECVT.step[van-ch5]": (_step(PT_VAN), [V0, V1, GRADE, STEP_SOC, ON,
                                              np.where(ON, 260.0, 0.0), STEP_T * 3]),
 }  # fmt: skip
