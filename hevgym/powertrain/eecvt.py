@@ -460,24 +460,41 @@ class EECVT:
     def max_accel_for_shaft_torque(self, d: Demand, torque_nm: np.ndarray, dt: np.ndarray):
         """Acceleration reached from ``d.speed_start_mps`` with a given shaft torque.
 
-        Solves ``T = r/(r_f eta) (m_eq a + F_roll + F_grade + c v_m^2) + I r_f/r a`` with
-        ``v_m = v0 + a dt / 2`` (the traction branch, F_w >= 0) for a: a quadratic.
+        Solves ``T = k (m_eq a + F_roll + F_grade + c v_m^2) + I r_f/r a`` with
+        ``v_m = v0 + a dt / 2`` for a: a quadratic. ``k = r/(r_f eta)`` on the traction
+        branch (``F_w >= 0``) and ``k = r eta / r_f`` where the wheels drive the shaft
+        (``F_w < 0``, Eq. 3.4 with the loss reversed, as :meth:`demand` forms T_d): a
+        shaft torque below the one that holds ``F_w = 0`` (B regenerating to cover A's
+        and the accessories' draw at the battery's floor, say) takes the second branch.
+        T rises with a on both branches and they meet at ``F_w = 0``, so the traction
+        root is the answer where its wheel force is >= 0 and the other root elsewhere.
         """
         body = self.body
-        k_fd = body.wheel_radius_m / (body.final_drive_ratio * body.final_drive_efficiency)
+        r_w, r_f, eta = body.wheel_radius_m, body.final_drive_ratio, body.final_drive_efficiency
         c_aero = (0.5 * body.air_density_kg_m3 * body.drag_coefficient * body.frontal_area_m2) * (
             1.0 - d.drag_reduction
         )
         v0 = d.speed_start_mps
         f_const = d.rolling_n + d.grade_n
-        lin = k_fd * self.equivalent_mass_kg + self.downstream_inertia_kg_m2 * self.shaft_per_speed
-        # k_fd c (v0 + a dt/2)^2 + lin a + k_fd f_const - T = 0
         half_dt = 0.5 * dt
-        qa = k_fd * c_aero * (half_dt * half_dt)
-        qb = lin + k_fd * c_aero * v0 * dt
-        qc = k_fd * (f_const + c_aero * (v0 * v0)) - torque_nm
-        disc = ops.maximum(qb * qb - 4.0 * qa * qc, 0.0)
-        return 2.0 * (-qc) / (qb + np.sqrt(disc))  # stable root of the quadratic
+
+        def root(k_fd):
+            lin = k_fd * self.equivalent_mass_kg + self.downstream_inertia_kg_m2 * (
+                self.shaft_per_speed
+            )
+            # k_fd c (v0 + a dt/2)^2 + lin a + k_fd f_const - T = 0
+            qa = k_fd * c_aero * (half_dt * half_dt)
+            qb = lin + k_fd * c_aero * v0 * dt
+            qc = k_fd * (f_const + c_aero * (v0 * v0)) - torque_nm
+            disc = ops.maximum(qb * qb - 4.0 * qa * qc, 0.0)
+            return 2.0 * (-qc) / (qb + np.sqrt(disc))  # stable root of the quadratic
+
+        a = root(r_w / (r_f * eta))
+        v_m = v0 + a * half_dt
+        f_w = self.equivalent_mass_kg * a + f_const + c_aero * (v_m * v_m)
+        if not ops.any_true(f_w < 0.0):  # every element on the traction branch
+            return a
+        return ops.where(f_w < 0.0, root(r_w * eta / r_f), a)
 
     # --- engine commands --------------------------------------------------------------------
 
