@@ -20,8 +20,11 @@ Two ways of driving the trace (``mode``):
     (Eq. 3.7) is integrated with an internal step ``driver_substep_s`` (10 ms by default; the
     closed speed loop's time constant is about 0.08 s) using the road-load and final-drive
     functions of :mod:`hevgym.physics.road`; the request is capped at what the powertrain can
-    deliver in the step. Each controller step (``dt_s``) is then resolved by the same
-    quasi-static powertrain step over the speed change the driver achieved, so every
+    deliver in the step. At a stop the driver holds the vehicle with the friction brakes
+    (no request, the PI integral frozen; :func:`hevgym.controllers.driver.holds_at_rest`),
+    which also react a grade's force at a standstill. Each controller step (``dt_s``) is
+    then resolved by the same quasi-static powertrain step over the speed change the driver
+    achieved, so every
     component limit and every energy term comes from one model and the ledger closes.
 
 ``fidelity`` selects a runner from a registry (:func:`register_fidelity`); ``"quasi-static"``
@@ -41,11 +44,17 @@ from typing import Any
 import numpy as np
 
 from hevgym import metrics
-from hevgym.controllers.driver import PIDriver, throttle_brake
+from hevgym.controllers.driver import (
+    STOP_DECEL_MPS2,
+    STOP_SPEED_MPS,
+    PIDriver,
+    throttle_brake,
+)
 from hevgym.controllers.rule_based import (
     BOOST,
     MODE_NAMES,
     MODE_NORMAL,
+    REST,
     STATE_NAMES,
     MultiStateController,
 )
@@ -54,7 +63,7 @@ from hevgym.errors import ConfigError
 from hevgym.params import VehicleParams, load_vehicle
 from hevgym.physics import road as road_model
 from hevgym.physics.ledger import EnergyLedger
-from hevgym.powertrain.eecvt import EECVT, SHORTFALL, Demand, StepResult
+from hevgym.powertrain.eecvt import EECVT, FRICTION_BRAKE, SHORTFALL, Demand, StepResult
 
 STEP_FIELDS = StepResult._fields
 EXTRA_FIELDS = (
@@ -694,8 +703,10 @@ def run_forward(spec: SimSpec, pt=None) -> Trajectory:
         saved = (speed, request, driver.integral_m)
         rec = _drive_segment(ctx, i, j, speed, request)
         d = pt.demand(rec["v0"], rec["v1"], rec["dt"], grade[i:j])
+        held = (rec["v0"] == 0.0) & (v_ref[i:j] == 0.0) & (v_ref[i + 1 : j + 1] == 0.0)
+        d_pt = _held_by_brakes(d, held)
         r, soc_out, converged = _segment(
-            pt, d, soc, rec["on"], rec["w_e"], rec["t_e"], rec["dt"], tol
+            pt, d_pt, soc, rec["on"], rec["w_e"], rec["t_e"], rec["dt"], tol
         )
         cut = j - i if converged else 1
         changed = np.nonzero(ctrl.next_mode(ctrl.mode, soc_out) != ctrl.mode)[0]
@@ -712,7 +723,8 @@ def run_forward(spec: SimSpec, pt=None) -> Trajectory:
             for key in ("state", "request_nm", "throttle", "brake", "speed_error_max_mps"):
                 part[key] = rec[key][:cut]
             part["soc_mode"] = np.full(cut, ctrl.mode)
-            part["output_torque_nm"] = np.array(d.final_drive_torque_nm[:cut])
+            part["output_torque_nm"] = np.array(d_pt.final_drive_torque_nm[:cut])
+            _book_brake_hold(part, d.shaft_torque_nm[:cut], held[:cut])
             chunks.append(part)
             soc = float(soc_out[cut - 1])
             speed = float(r.speed_mps[cut - 1])
@@ -765,6 +777,11 @@ def _decide_and_drive(ctx, i, speed, request, a_cap=np.inf, forced=None):
             break
         on_b, w_b, t_b = ctrl.engine_command(BOOST)
         state, on, w_e, t_e = BOOST, bool(on_b), float(w_b), float(t_b)
+    if state == REST and forced is None:
+        # Decided at rest on a held stop's zero request, the step is a launch where the
+        # driver asks for torque in it: label it by that request (EV or regenerative
+        # braking keep the engine off, as rest does, so nothing else changes).
+        state = int(ctrl.normal_state(speed, out[2]))
     return (state, on, w_e, t_e), dt, integral_before, out
 
 
@@ -793,15 +810,18 @@ def _forward_scalar_step(ctx, i, speed, request, soc):
     pt, ctrl, driver = ctx[0], ctx[1], ctx[3]
     (state, on, w_e, t_e), dt, integral_before, out = _decide_and_drive(ctx, i, speed, request)
     g = float(ctx[8][i])
+    v_ref = ctx[7]
+    held = np.array(speed == 0.0 and v_ref[i] == 0.0 and v_ref[i + 1] == 0.0)
     d = pt.demand(speed, out[0], dt, g)
-    r = pt.step(d, soc, on, w_e, t_e, dt)
+    d_pt = _held_by_brakes(d, held)
+    r = pt.step(d_pt, soc, on, w_e, t_e, dt)
     if int(r.flags) & SHORTFALL:
         # Re-drive the step with the acceleration capped at what the powertrain reached.
         driver.integral_m = integral_before
         _, dt, _, out = _decide_and_drive(
             ctx, i, speed, request, float(r.accel_mps2), (state, on, w_e, t_e)
         )
-        d = pt.demand(speed, min(out[0], float(r.speed_mps)), dt, g)
+        d = d_pt = pt.demand(speed, min(out[0], float(r.speed_mps)), dt, g)
         r = pt.step(d, soc, on, w_e, t_e, dt)
     _, err_max, req_mean, _req_max, thr, brk = out
     part = {f: np.atleast_1d(np.asarray(getattr(r, f))).copy() for f in STEP_FIELDS}
@@ -809,9 +829,47 @@ def _forward_scalar_step(ctx, i, speed, request, soc):
         state=np.array([state]), request_nm=np.array([req_mean]), throttle=np.array([thr]),
         brake=np.array([brk]), speed_error_max_mps=np.array([err_max]),
         soc_mode=np.array([ctrl.mode]),
-        output_torque_nm=np.atleast_1d(np.asarray(d.final_drive_torque_nm)).copy(),
+        output_torque_nm=np.atleast_1d(np.asarray(d_pt.final_drive_torque_nm)).copy(),
     )  # fmt: skip
+    _book_brake_hold(part, np.atleast_1d(d.shaft_torque_nm), np.atleast_1d(held))
     return part, float(r.soc), float(r.speed_mps), req_mean
+
+
+def _held_by_brakes(d: Demand, held: np.ndarray) -> Demand:
+    """The demand on the powertrain where the driver holds the vehicle at rest.
+
+    A held step (the vehicle and the trace at rest throughout; see
+    :func:`hevgym.controllers.driver.holds_at_rest`) has no speed change, so its demand is
+    the road load at a standstill: on a grade, ``m g sin(theta)`` at the wheels (Eq. 3.3).
+    The friction brakes react it at the wheels, so the final drive and the shaft carry no
+    torque (Eq. 3.4 with F_w = 0): B is not asked to hold the vehicle against the grade.
+    """
+    if not np.any(held):
+        return d
+    zero = {
+        k: np.where(held, 0.0, getattr(d, k))
+        for k in ("wheel_force_n", "final_drive_torque_nm", "shaft_torque_nm")
+    }
+    return d._replace(**zero)
+
+
+def _book_brake_hold(part: dict[str, np.ndarray], shaft_torque_nm, held: np.ndarray) -> None:
+    """Book the brakes' holding torque of held steps in ``part`` (in place).
+
+    ``brake_torque_nm`` is shaft-equivalent, as the powertrain step reports it, and keeps
+    the shaft balance ``T_B + T_E - T_brk = T_shaft`` with the road's standstill demand:
+    the step's brake torque minus the grade's shaft torque (negative on an uphill, where
+    the brakes keep the vehicle from rolling back). A held step where the brakes carry
+    torque is flagged ``friction_brake``, as the powertrain step flags its brakes. At a
+    standstill the brakes do no work, so the energy ledger is unchanged.
+    """
+    if not np.any(held):
+        return
+    t_s = np.where(held, np.asarray(shaft_torque_nm, dtype=float), 0.0)
+    part["brake_torque_nm"] = part["brake_torque_nm"] - t_s
+    part["flags"] = np.where(
+        held & (part["brake_torque_nm"] != 0.0), part["flags"] | FRICTION_BRAKE, part["flags"]
+    )
 
 
 def _integrate_driver(lon, driver, capacity_nm, v0, vr0, vr1, grade, m, h, a_cap, passes=1):
@@ -825,6 +883,10 @@ def _integrate_driver(lon, driver, capacity_nm, v0, vr0, vr1, grade, m, h, a_cap
     reference's increments; with ``passes`` > 1 then on the previous pass's path), so the
     substep loop is plain arithmetic. The load error is that of the aerodynamic drag over a
     few tenths of a m/s, below 1 N; the energies come from the powertrain step anyway.
+    Where the reference is at rest and the vehicle has (nearly) stopped
+    (:func:`hevgym.controllers.driver.holds_at_rest`) the driver holds it with the brakes:
+    no request, the integral frozen, the speed brought to zero at ``STOP_DECEL_MPS2`` and
+    kept there whatever the grade.
 
     Returns
     -------
@@ -845,6 +907,15 @@ def _integrate_driver(lon, driver, capacity_nm, v0, vr0, vr1, grade, m, h, a_cap
         for k in range(m):
             starts.append(speed)
             ref = refs[k]
+            if ref == 0.0 and speed <= STOP_SPEED_MPS:
+                # The driver stops and holds the vehicle with the brakes (holds_at_rest): no
+                # request, the integral frozen; the brakes take the last <= 0.1 m/s and
+                # react the road load (a grade) at a standstill.
+                speed = max(speed - STOP_DECEL_MPS2 * h, 0.0)
+                err = speed  # the reference is at rest
+                if err > err_max:
+                    err_max = err
+                continue
             e = ref - speed
             u = kp * e + ki * integral
             if not ((u >= 1.0 and e > 0.0) or (u <= -1.0 and e < 0.0)):

@@ -10,6 +10,23 @@ it with a step of 10-20 ms (see :func:`hevgym.sim.simulate`).
 The integral is frozen while ``u`` is saturated in the direction of the error (conditional
 integration, the standard anti-windup): Eq. 3.28 is silent on windup and a wound-up
 integrator would only delay the recovery after US06's hardest accelerations.
+
+Holding at a stop. Eq. 3.27-3.28 are silent on how the driver keeps a stopped vehicle at
+rest. Applied as printed, the integral keeps the residual it built on the way to the stop,
+and with the trace and the vehicle at rest (``e = 0``) that residual is a small traction
+request that nothing balances (rolling resistance vanishes at a standstill), so the vehicle
+creeps off; on a downhill the proportional term alone leaves it rolling at a few cm/s for
+as long as the stop lasts. A driver stops and holds a car with the brake pedal: while the
+reference is at rest and the vehicle has (nearly) stopped, ``|v| <= STOP_SPEED_MPS``
+(0.1 m/s, 0.36 km/h), the command is zero (no traction or regenerative request: T_dr = 0
+in Eq. 3.29), the friction brakes bring the vehicle to rest at ``STOP_DECEL_MPS2`` and
+hold it whatever the grade, and the integral is frozen (it neither winds up against the
+brakes nor acts while they hold; :func:`holds_at_rest`). The hold ends as soon as the
+reference moves, and the launch starts from the integral the driver had on arriving at
+the stop, as a driver remembers the pedal a start takes (on a grade it carries the
+grade's share). Resetting it instead would start every launch from the proportional term
+alone: on UDDS that raises the mean largest speed error of the first 5 s of a launch from
+0.077 to 0.084 m/s.
 """
 
 from __future__ import annotations
@@ -22,6 +39,22 @@ from hevgym.errors import check_range
 from hevgym.params import ControllerParams
 
 ArrayLike = np.typing.ArrayLike
+
+STOP_SPEED_MPS = 0.1
+"""Speed [m/s] at or below which a vehicle asked to rest is stopped and held by the brakes."""
+STOP_DECEL_MPS2 = 1.5
+"""Deceleration [m/s^2] of the brakes' last stop from ``STOP_SPEED_MPS`` or less (UDDS's
+hardest braking is 1.48 m/s^2): at most 0.07 s."""
+
+
+def holds_at_rest(speed_ref_mps: float, speed_mps: float) -> bool:
+    """Whether the driver holds the vehicle at rest with the brakes (module doc).
+
+    True where the reference is at rest and the vehicle has (nearly) stopped,
+    ``|v| <= STOP_SPEED_MPS``: the command is then zero, the integral is frozen and the
+    brakes bring the vehicle to rest (at ``STOP_DECEL_MPS2``) and keep it there.
+    """
+    return speed_ref_mps == 0.0 and abs(speed_mps) <= STOP_SPEED_MPS
 
 
 def throttle_brake(u: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -64,13 +97,24 @@ class PIDriver:
         return cls(p.driver_kp_s_per_m, p.driver_ki_per_m)
 
     def command(self, speed_ref_mps: float, speed_mps: float) -> float:
-        """Saturated command u_s for the current error, without advancing the state."""
+        """Saturated command u_s for the current error, without advancing the state.
+
+        Zero where the driver holds the vehicle at rest (:func:`holds_at_rest`).
+        """
+        if holds_at_rest(speed_ref_mps, speed_mps):
+            return 0.0
         e = speed_ref_mps - speed_mps
         u = self.kp_s_per_m * e + self.ki_per_m * self.integral_m
         return min(max(u, -1.0), 1.0)
 
     def update(self, speed_ref_mps: float, speed_mps: float, dt_s: float) -> float:
-        """Advance the integral over ``dt_s`` and return the new saturated command u_s."""
+        """Advance the integral over ``dt_s`` and return the new saturated command u_s.
+
+        Where the driver holds the vehicle at rest (:func:`holds_at_rest`) the integral is
+        frozen and the command is zero.
+        """
+        if holds_at_rest(speed_ref_mps, speed_mps):
+            return 0.0
         e = speed_ref_mps - speed_mps
         u = self.kp_s_per_m * e + self.ki_per_m * self.integral_m
         if not ((u >= 1.0 and e > 0.0) or (u <= -1.0 and e < 0.0)):
