@@ -24,8 +24,8 @@ Two ways of driving the trace (``mode``):
     (no request, the PI integral frozen; :func:`hevgym.controllers.driver.holds_at_rest`),
     which also react a grade's force at a standstill. Each controller step (``dt_s``) is
     then resolved by the same quasi-static powertrain step over the speed change the driver
-    achieved, so every
-    component limit and every energy term comes from one model and the ledger closes.
+    achieved, so every component limit and every energy term comes from one model and the
+    ledger closes.
 
 ``fidelity`` selects a runner from a registry (:func:`register_fidelity`); ``"quasi-static"``
 is this module's, ``"dynamic"`` is registered by :mod:`hevgym.powertrain.dynamic` when that
