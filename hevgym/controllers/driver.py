@@ -15,18 +15,17 @@ Holding at a stop. Eq. 3.27-3.28 are silent on how the driver keeps a stopped ve
 rest. Applied as printed, the integral keeps the residual it built on the way to the stop,
 and with the trace and the vehicle at rest (``e = 0``) that residual is a small traction
 request that nothing balances (rolling resistance vanishes at a standstill), so the vehicle
-creeps off; on a downhill the proportional term alone leaves it rolling at a few cm/s for
-as long as the stop lasts. A driver stops and holds a car with the brake pedal: while the
+creeps off; on a 5 % downhill the PI leaves it rolling at about 2 cm/s for as long as the
+stop lasts. A driver stops and holds a car with the brake pedal: while the
 reference is at rest and the vehicle has (nearly) stopped, ``|v| <= STOP_SPEED_MPS``
 (0.1 m/s, 0.36 km/h), the command is zero (no traction or regenerative request: T_dr = 0
 in Eq. 3.29), the friction brakes bring the vehicle to rest at ``STOP_DECEL_MPS2`` and
 hold it whatever the grade, and the integral is frozen (it neither winds up against the
 brakes nor acts while they hold; :func:`holds_at_rest`). The hold ends as soon as the
 reference moves, and the launch starts from the integral the driver had on arriving at
-the stop, as a driver remembers the pedal a start takes (on a grade it carries the
-grade's share). Resetting it instead would start every launch from the proportional term
-alone: on UDDS that raises the mean largest speed error of the first 5 s of a launch from
-0.077 to 0.084 m/s.
+the stop, as a driver remembers the pedal a start takes. Resetting it instead would start
+every launch from the proportional term alone: on UDDS that raises the mean largest speed
+error of the first 5 s of a launch from 0.077 to 0.085 m/s.
 """
 
 from __future__ import annotations
