@@ -822,6 +822,7 @@ def _forward_scalar_step(ctx, i, speed, request, soc):
             ctx, i, speed, request, float(r.accel_mps2), (state, on, w_e, t_e)
         )
         d = d_pt = pt.demand(speed, min(out[0], float(r.speed_mps)), dt, g)
+        held = np.array(False)  # a held step asks for no torque, so it never falls short
         r = pt.step(d, soc, on, w_e, t_e, dt)
     _, err_max, req_mean, _req_max, thr, brk = out
     part = {f: np.atleast_1d(np.asarray(getattr(r, f))).copy() for f in STEP_FIELDS}
