@@ -108,6 +108,29 @@ def speed_for_force_batch(
     return np.maximum(s - speed_mps, 0.0)
 
 
+def force_for_speed_batch(
+    coef: LoadCoefficients,
+    speed_start_mps: np.ndarray,
+    speed_end_mps: np.ndarray,
+    dt_s: float,
+    grade: np.ndarray,
+    drag_reduction: np.ndarray,
+) -> np.ndarray:
+    """Wheel force that takes every vehicle from one speed to the next in a step [N].
+
+    ``F = m_eq (v1 - v0) / dt + R((v0 + v1) / 2)`` (Eq. 5.15-5.16) with the resistance of
+    :func:`hevgym.physics.road.road_load` at the step's mean speed (rolling resistance only
+    while moving), the convention of ``EECVT.demand``: the inverse of
+    :func:`speed_for_force_batch` wherever that did not stop the vehicle.
+    """
+    theta = np.arctan(grade)
+    v_mean = 0.5 * (speed_start_mps + speed_end_mps)
+    rolling = np.where(v_mean > 0.0, coef.rolling_n, 0.0) * np.cos(theta)
+    aero = coef.half_rho_cd * (1.0 - drag_reduction) * coef.area_m2 * v_mean * np.abs(v_mean)
+    inertia = coef.equivalent_mass_kg * (speed_end_mps - speed_start_mps) / dt_s
+    return inertia + rolling + aero + coef.weight_n * np.sin(theta)
+
+
 def speed_for_force(
     vehicle: VehicleParams,
     force_n: ArrayLike,
@@ -347,8 +370,11 @@ class PowerLimitFleet:
     ``P_E + P_b = max(P_w, 0) / (eta_f eta_E) - min(max(-P_w, 0), P_B,max) eta_f eta_regen``
 
     with eta_E the engine's best brake efficiency (from its fuel map), eta_f the final
-    drive's, and eta_regen = 0.85 machine-to-cell efficiency (SOC is not tracked). Used only
-    to warm-start the optimisation; the full model then corrects it.
+    drive's, and eta_regen = 0.85 machine-to-cell efficiency (SOC is not tracked). ``P_w``
+    is the power of the force realised at the wheels: where a braking command would stop
+    the vehicle within the step, the force that stops it (so regeneration never exceeds the
+    kinetic energy released). Used to warm-start the optimisation (the full model then
+    corrects it) and as the env's fast model.
     """
 
     def __init__(self, vehicles: tuple[VehicleParams, ...], *, regen_efficiency: float = 0.85):
@@ -387,6 +413,14 @@ class PowerLimitFleet:
         f_max = np.minimum(self.force_peak_n, self.power_max_w / v_eff)
         f = np.minimum(force_n, f_max)
         v1 = speed_for_force_batch(self.load, f, speed_mps, dt_s, grade, drag_reduction)
+        stopped = v1 <= 0.0
+        if stopped.any():
+            # A brake command that would reverse the vehicle stops it instead (the brakes
+            # hold): the force at the wheels is the one that stops it within the step, not
+            # the command. Pricing the command would regenerate more than the kinetic
+            # energy the vehicle had (3x at 1 m/s under full braking).
+            held = force_for_speed_batch(self.load, speed_mps, v1, dt_s, grade, drag_reduction)
+            f = np.where(stopped, held, f)
         p_w = f * 0.5 * (speed_mps + v1)
         p_drive = np.maximum(p_w, 0.0)
         traction = p_drive / self._traction_efficiency

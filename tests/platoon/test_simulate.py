@@ -6,7 +6,7 @@ import pytest
 from baselines import LQRPlatoon
 from baselines.ecms import ecms_choose
 from baselines.lqr import initial_x_ct
-from hevgym.params import preset
+from hevgym.params import GRAVITY_MPS2, preset
 from hevgym.platoon.powertrain import (
     EECVTFleet,
     PowerLimitFleet,
@@ -141,6 +141,30 @@ def test_fleet_realises_forces_within_limits():
     assert r.wheel_force_n[2] == pytest.approx(f[2], rel=1e-6)  # friction brakes take it
     simple = PowerLimitFleet(vehicles).realise(f, v, 0.6, 0.0, 0.0, 0.5)
     assert np.all(simple.shortfall[1]) and np.all(simple.wheel_force_n[1] < f[1])
+
+
+@pytest.mark.parametrize(("v0", "force", "dt", "grade"), [
+    (1.0, -18000.0, 0.5, 0.0), (2.0, -15000.0, 0.5, 0.03), (0.5, -20000.0, 1.0, -0.02),
+])  # fmt: skip
+def test_power_limit_model_stopping_regenerates_at_most_the_kinetic_energy(v0, force, dt, grade):
+    # A braking command stronger than needed to stop within the step stops the vehicle; the
+    # energy recovered cannot exceed the kinetic energy it had plus the potential energy a
+    # descent released over the stopping distance v0 dt / 2.
+    veh = preset("van-ch5")
+    r = PowerLimitFleet((veh,)).realise(np.array([force]), np.array([v0]), 0.6,
+                                        np.array([grade]), np.array([0.0]), dt)  # fmt: skip
+    assert r.speed_end_mps[0] == 0.0
+    stop = EECVT(veh).demand(v0, 0.0, dt, grade, 0.0).wheel_force_n
+    assert r.wheel_force_n[0] == pytest.approx(float(stop), rel=1e-12)
+    released = 0.5 * veh.equivalent_mass_kg * v0**2
+    released += max(-grade, 0.0) / np.hypot(1.0, grade) * veh.mass_kg * GRAVITY_MPS2 * v0 * dt / 2
+    recovered = -float(r.battery_energy_j[0])
+    assert 0.0 <= recovered <= released
+    assert r.fuel_energy_j[0] == 0.0
+    # Where the vehicle keeps moving the realised force is still the (clipped) command.
+    moving = PowerLimitFleet((veh,)).realise(np.array([force]), np.array([10.0]), 0.6,
+                                             np.array([grade]), np.array([0.0]), dt)  # fmt: skip
+    assert moving.speed_end_mps[0] > 0.0 and moving.wheel_force_n[0] == force
 
 
 def test_without_drag_reduction_energy_is_the_sum_of_vehicles_alone(short_schedule):
