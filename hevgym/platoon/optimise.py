@@ -109,6 +109,27 @@ class PlatoonProblem:
         dc = (SLSQP_MIN_SPEED_MPS / SPEED_SCALE_MPS, X_DC_BOUNDS[1] / SPEED_SCALE_MPS)
         self.z_bounds = [dc] * self.n_dc + [(lo_ct, hi_ct)] * (3 * n)
 
+    def settings(self) -> dict:
+        """What defines this problem, JSON-ready: recorded in the optimiser's state so that
+        a resume can refuse a state that another problem wrote."""
+        p = self.platoon
+        out = {
+            "vehicles": [v.name for v in p.vehicles],
+            "standstill_gap_m": list(p.standstill_gap_m),
+            "headway_time_s": p.headway_time_s,
+            "v0_mps": p.v0_mps,
+            "drag_reduction": p.drag_reduction,
+            "lengths_m": list(p.lengths_m),
+            "road": self.road.to_dict(),
+            "n_dc": int(self.n_dc),
+            "t_max_s": float(self.t_max_s),
+            "a_max_mps2": float(self.a_max_mps2),
+            "alpha": float(self.alpha),
+            "dt_s": float(self.dt_s),
+            "fleet_options": dict(self.fleet_options),
+        }
+        return json.loads(json.dumps(out))  # as a state file reads back
+
     # --- variables ------------------------------------------------------------------------
 
     def to_z(self, x: np.ndarray) -> np.ndarray:
@@ -246,6 +267,37 @@ def _save(path: Path | None, state: dict) -> None:
     tmp.replace(path)
 
 
+def _check_resume(path: Path, state: dict, settings: dict, x_start) -> None:
+    """Refuse to resume from a state written for another problem, seed or start design.
+
+    States written before the settings were recorded carry none and are not checked.
+    """
+    recorded = state.get("settings")
+    if recorded is not None and recorded != settings:
+        keys = set(recorded) | set(settings)
+        diff = sorted(k for k in keys if recorded.get(k) != settings.get(k))
+        detail = "; ".join(
+            f"{k}: recorded {_short(recorded.get(k))}, now {_short(settings.get(k))}" for k in diff
+        )
+        raise ConfigError(
+            f"cannot resume from {str(path)!r}: it was written for other settings ({detail}); "
+            "use another state path, or resume=False to start over"
+        )
+    if x_start is not None:
+        saved = np.asarray(state["x_initial"], dtype=float)
+        x = np.asarray(x_start, dtype=float)
+        if saved.shape != x.shape or not np.array_equal(saved, x):
+            raise ConfigError(
+                f"cannot resume from {str(path)!r}: x_start={x.tolist()!r} is not the start "
+                f"design it recorded, {saved.tolist()!r}"
+            )
+
+
+def _short(value) -> str:
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 def optimise(
     problem: PlatoonProblem,
     *,
@@ -279,7 +331,10 @@ def optimise(
         SLSQP iterations on the simplified model, the full model, and after a kept
         perturbation.
     state_path, resume
-        JSON state written after every stage and kept perturbation; resume from it.
+        JSON state written after every stage and batch of perturbations; resume from it.
+        The state records the problem's :meth:`PlatoonProblem.settings`, the seed and the
+        start design; resuming with other ones raises :class:`~hevgym.errors.ConfigError`
+        (the budgets ``n_perturbations`` and ``maxiter_*`` may change between runs).
     progress
         Called with one-line messages.
     """
@@ -290,16 +345,19 @@ def optimise(
     start = time.perf_counter()
     rng = np.random.default_rng(seed)
     x0 = problem.x0 if x_start is None else np.asarray(x_start, dtype=float)
+    settings = {**problem.settings(), "seed": int(seed)}
     state: dict = {}
     if resume and path is not None and path.exists():
         state = json.loads(path.read_text())
+        _check_resume(path, state, settings, x_start)
         rng.bit_generator.state = state["rng_state"]
+        x0 = np.array(state["x_initial"], dtype=float)
         log(f"resumed at stage {state['stage']} cost={state['cost_j'] * 1e-6:.4f} MJ")
     history = state.get("history", [])
     elapsed0 = state.get("wall_s", 0.0)
 
     def checkpoint(stage: str, x: np.ndarray, cost: float, init_cost: float, fails: int):
-        state.update(stage=stage, x=list(map(float, x)), cost_j=float(cost),
+        state.update(stage=stage, settings=settings, x=list(map(float, x)), cost_j=float(cost),
                      x_initial=list(map(float, x0)), initial_cost_j=float(init_cost),
                      history=history, rng_state=rng.bit_generator.state, fails=fails,
                      wall_s=elapsed0 + time.perf_counter() - start)  # fmt: skip

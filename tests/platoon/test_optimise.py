@@ -78,3 +78,31 @@ def test_interrupted_perturbation_search_resumes_where_it_stopped(problem, tmp_p
     assert json.loads(state.read_text())["stage"] == "done"
     assert resumed.x_optimal == pytest.approx(whole.x_optimal)
     assert resumed.optimal_cost_j == pytest.approx(whole.optimal_cost_j)
+
+
+def test_resume_refuses_a_state_written_for_another_problem(problem, tmp_path):
+    # A state holds one problem's search: resuming it for another gap, weight, step or
+    # seed would return that problem's design (or one of the wrong length) unevaluated.
+    state = tmp_path / "state.json"
+    kw = dict(maxiter_simple=1, maxiter_full=1, maxiter_restart=1, n_perturbations=1,
+              perturbation_batch=1, state_path=state)  # fmt: skip
+    first = optimise(problem, seed=0, **kw)
+    road = problem.road
+    others = {
+        "standstill_gap_m": PlatoonProblem(homogeneous(2, 3.0), road, n_dc=3, dt_s=1.0),
+        "alpha": PlatoonProblem(homogeneous(2, 10.0), road, n_dc=3, dt_s=1.0, alpha=0.0),
+        "n_dc": PlatoonProblem(homogeneous(2, 10.0), road, n_dc=4, dt_s=1.0),
+        "dt_s": PlatoonProblem(homogeneous(2, 10.0), road, n_dc=3, dt_s=0.5),
+    }
+    for field, other in others.items():
+        with pytest.raises(ConfigError, match=f"{field}: recorded"):
+            optimise(other, seed=0, resume=True, **kw)
+        assert other.evaluations == 0
+    with pytest.raises(ConfigError, match="seed: recorded 0, now 1"):
+        optimise(problem, seed=1, resume=True, **kw)
+    with pytest.raises(ConfigError, match="x_start="):
+        optimise(problem, seed=0, resume=True, x_start=problem.x0 * 1.01, **kw)
+    # The same problem resumes, with a larger search budget if asked.
+    again = optimise(problem, seed=0, resume=True, **{**kw, "n_perturbations": 1})
+    assert again.x_optimal == pytest.approx(first.x_optimal)
+    assert again.x_initial == pytest.approx(first.x_initial)
