@@ -8,10 +8,12 @@ reports the JSON row of the CLI: ``case``, ``initial_cost_mj``, ``optimal_cost_m
 Optimisation states are kept in ``state_dir`` (one JSON per case) so that a study resumes
 and the ``scenarios`` / ``decomposition`` studies re-use the optima.
 
-Reported numbers come from simulations of one design at a time (the full model's ECMS
-candidate set depends on the whole batch) at :data:`EVALUATION_DT_S` (the sampled
-continuous-time LQR needs a finer step than the optimiser's 0.5 s); the values at the
-optimisation step are kept in each row under ``at_optimisation_dt``.
+Reported numbers come from simulations of one design at a time (the optimiser's batches
+once coupled their designs through a shared ECMS candidate ceiling; the ceiling is now per
+vehicle, so a design's numbers no longer depend on its batch) at
+:data:`EVALUATION_DT_S` (the sampled continuous-time LQR needs a finer step than the
+optimiser's 0.5 s); the values at the optimisation step are kept in each row under
+``at_optimisation_dt``.
 """
 
 from __future__ import annotations
@@ -74,9 +76,8 @@ def run_case(
     state = Path(state_dir) / f"{name}.json"
     log = (lambda m: progress(f"[{name}] {m}")) if progress else None
     res = optimise(problem, state_path=state, resume=True, progress=log, **(optimiser or {}))
-    # Each design is simulated alone: the ECMS candidate grid of the full model is shared
-    # by a batch (its ceiling is the batch's largest power demand), so a design's energy
-    # depends on its batch companions; alone, the reported numbers are reproducible.
+    # Each design is simulated alone (one design per row of the report). The full model's
+    # ECMS candidate ceiling is per vehicle, so this equals the design's row in any batch.
     at_opt_dt = [problem.evaluate(x, "full")[1].row(0) for x in (res.x_initial, res.x_optimal)]
     if evaluation_dt_s is not None and evaluation_dt_s != problem.dt_s:
         problem = _problem(platoon, {**options, "dt_s": evaluation_dt_s})

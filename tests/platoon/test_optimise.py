@@ -48,10 +48,10 @@ def test_optimise_improves_stays_feasible_and_resumes(problem, tmp_path):
     )
     assert problem.evaluations == before
     assert again.x_optimal == pytest.approx(res.x_optimal)
-    # The reported cost is what the full model gives for the returned design (up to the
-    # ECMS candidate grid, which is shared by a batch: 0.1 %).
+    # The reported cost is what the full model gives for the returned design alone (the
+    # ECMS candidate ceiling is per vehicle, so a batch does not change a design's cost).
     cost, _ = problem.evaluate(res.x_optimal, "full")
-    assert float(cost[0]) == pytest.approx(res.optimal_cost_j, rel=1e-3)
+    assert float(cost[0]) == pytest.approx(res.optimal_cost_j, rel=1e-9)
     with pytest.raises(ConfigError):
         optimise(problem, n_perturbations=-1)
 
