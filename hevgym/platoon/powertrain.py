@@ -259,8 +259,12 @@ class EECVTFleet:
     ) -> None:
         if not 0.0 < soc_half_window <= 0.5:
             raise ConfigError(f"soc_half_window={soc_half_window!r} is outside (0, 0.5]")
-        if int(n_candidates) < 2:
-            raise ConfigError(f"n_candidates={n_candidates!r} must be >= 2")
+        # s prices battery energy against fuel (Eq. 5.12): zero, negative or NaN would make
+        # the ECMS draw the battery for free (or be rewarded for it, or pick at random).
+        if not (np.isfinite(equivalence) and 0.0 < equivalence <= 100.0):
+            raise ConfigError(f"equivalence={equivalence!r} is outside the valid range (0, 100]")
+        if int(n_candidates) != n_candidates or int(n_candidates) < 2:
+            raise ConfigError(f"n_candidates={n_candidates!r} must be an integer >= 2")
         self.vehicles = tuple(vehicles)
         self.equivalence = float(equivalence)
         self.soc_half_window = float(soc_half_window)
@@ -378,6 +382,10 @@ class PowerLimitFleet:
     """
 
     def __init__(self, vehicles: tuple[VehicleParams, ...], *, regen_efficiency: float = 0.85):
+        if not (np.isfinite(regen_efficiency) and 0.0 <= regen_efficiency <= 1.0):
+            raise ConfigError(
+                f"regen_efficiency={regen_efficiency!r} is outside the valid range [0, 1]"
+            )
         self.vehicles = tuple(vehicles)
         self.regen_efficiency = float(regen_efficiency)
         f_peak, p_max, p_regen, eta_e = [], [], [], []
