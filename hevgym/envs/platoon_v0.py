@@ -238,6 +238,17 @@ class PlatoonParallelEnv(ParallelEnv):
             headway_time_s=float(headway_s),
             drag_reduction=bool(drag_reduction),
         )
+        start_gap = (
+            self.platoon.standstill_gap_m[0] + headway_s * initial_speed_mps if n > 1 else None
+        )
+        if start_gap is not None and start_gap < min_gap_m:
+            # Followers start on d0 + h v0; below the collision threshold every episode
+            # would end in a collision at its first step, whatever the agents do.
+            raise ConfigError(
+                f"d0_m={d0_m!r} (starting gap d0 + h v0 = {start_gap:g} m) is below "
+                f"min_gap_m={min_gap_m!r}: the platoon would start in collision; valid: "
+                f"d0_m + headway_s * initial_speed_mps >= min_gap_m"
+            )
         self.n = n
         self.dt_s = float(dt_s)
         self.d0_m = float(d0_m)

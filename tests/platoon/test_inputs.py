@@ -1,8 +1,9 @@
 """Bad configurations of the platoon's fleets and env are refused with a clear error."""
 
+import numpy as np
 import pytest
 
-from hevgym.envs.platoon_v0 import parallel_env
+from hevgym.envs.platoon_v0 import parallel_env, vector_env
 from hevgym.errors import ConfigError
 from hevgym.params import preset
 from hevgym.platoon.powertrain import EECVTFleet, PowerLimitFleet
@@ -27,3 +28,18 @@ def test_ecms_candidate_count_must_be_a_whole_number():
 def test_regeneration_efficiency_must_be_a_fraction(value):
     with pytest.raises(ConfigError, match=r"regen_efficiency=.* valid range \[0, 1\]"):
         PowerLimitFleet((preset("van-ch5"),), regen_efficiency=value)
+
+
+def test_env_refuses_a_platoon_that_starts_in_collision():
+    # Followers start on d0 + h v0; below min_gap_m every episode ended at its first step
+    # with a collision, whatever the agents did.
+    with pytest.raises(ConfigError, match=r"d0_m=0\.5 .* below min_gap_m=1\.0"):
+        parallel_env(3, model="simple", d0_m=0.5)
+    with pytest.raises(ConfigError, match=r"min_gap_m=2\.0"):
+        vector_env(2, n_vehicles=2, model="simple", d0_m=1.5, min_gap_m=2.0)
+    # The speed term of the starting gap counts; a single vehicle has no gap to check.
+    env = parallel_env(2, model="simple", d0_m=0.5, initial_speed_mps=10.0, headway_s=0.1)
+    env.reset(seed=0)
+    _, _, term, _, info = env.step({a: np.zeros(1, np.float32) for a in env.agents})
+    assert not info["vehicle_1"]["collision"] and not any(term.values())
+    parallel_env(1, model="simple", d0_m=0.5).reset(seed=0)
