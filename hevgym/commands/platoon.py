@@ -3,7 +3,9 @@
 ``hevgym platoon study homogeneous|heterogeneous|scenarios|decomposition [--d0 M]
 [--order K] --json PATH [--plots DIR]`` optimises (resumably, states in ``--state-dir``)
 and writes ``{"cases": [...]}``; ``hevgym platoon simulate`` runs one episode of a given
-schedule and controller; ``hevgym platoon string-stability`` reports the L2 / L-inf gains.
+schedule and controller; ``hevgym platoon string-stability`` reports the L2 / L-inf gains;
+``hevgym platoon charge-balance --results PATH`` re-simulates a study's designs with the
+ECMS factor that makes the net cell energy zero (Eq. 5.12's SOC condition).
 """
 
 from __future__ import annotations
@@ -123,6 +125,37 @@ def run_string_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+def run_balance_cmd(args: argparse.Namespace) -> int:
+    import json
+    from pathlib import Path
+
+    from hevgym.errors import ConfigError
+    from hevgym.platoon.charge_balance import balance_case
+
+    path = Path(args.results)
+    if not path.is_file():
+        raise ConfigError(f"--results {args.results!r} is not a file")
+    rows = [r for r in json.loads(path.read_text()).get("cases", []) if "x_optimal" in r]
+    if args.case:
+        missing = sorted(set(args.case) - {r["case"] for r in rows})
+        if missing:
+            raise ConfigError(f"--case {missing} not in {args.results!r}")
+        rows = [r for r in rows if r["case"] in args.case]
+    if not rows:
+        raise ConfigError(f"{args.results!r} holds no optimised cases (rows with x_optimal)")
+    out = []
+    for r in rows:
+        b = balance_case(r, dt_s=args.dt)
+        out.append(b)
+        i, o = b["initial"], b["optimal"]
+        print(f"{b['case']}: s {i['equivalence']:.3f} / {o['equivalence']:.3f}, energy "
+              f"{i['energy_mj']:.3f} -> {o['energy_mj']:.3f} MJ "
+              f"({b['energy_reduction_pct']:.1f} %), converged "
+              f"{i['converged'] and o['converged']}")  # fmt: skip
+    write_json(args.json, {"cases": out})
+    return 0
+
+
 def _common(p) -> None:
     p.add_argument("--dt", type=float, default=0.5, help="step length [s]")
     p.add_argument("--n-dc", type=int, default=20, help="characteristic points (Eq. 5.35)")
@@ -176,6 +209,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     ss.add_argument("--x-ct", type=float, nargs="+")
     add_json_argument(ss)
     ss.set_defaults(func=run_string_cmd)
+
+    cb = psub.add_parser(
+        "charge-balance",
+        help="re-simulate a study's initial and optimal designs at zero net cell energy",
+    )
+    cb.add_argument("--results", required=True, help="a study's --json (rows with x_optimal)")
+    cb.add_argument("--case", nargs="+", help="only these cases")
+    cb.add_argument("--dt", type=float, default=0.1, help="step length [s]")
+    add_json_argument(cb)
+    cb.set_defaults(func=run_balance_cmd)
 
     from hevgym.commands.platoon_rl import add_compare_parser
 

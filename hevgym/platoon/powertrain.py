@@ -36,7 +36,10 @@ from hevgym.powertrain.eecvt import EECVT, Demand
 
 ArrayLike = np.typing.ArrayLike
 
-DEFAULT_EQUIVALENCE = 2.5  # s of f_C = s / Q_LHV (Eq. 5.12); a usual charge-sustaining value
+# s of f_C = s / Q_LHV (Eq. 5.12). Fixed, not tuned per design: on the study road it is not
+# charge sustaining (vans end at SOC 0.53-0.54 from 0.60; balancing needs s = 3.3-3.5, see
+# hevgym.platoon.charge_balance and docs/reproduction/ch5.md).
+DEFAULT_EQUIVALENCE = 2.5
 DEFAULT_SOC_HALF_WINDOW = 0.1  # (SOC_high - SOC_low) / 2 of Eq. 5.13 around SOC_des
 DEFAULT_CANDIDATES = 21  # ECMS candidate actions on [-1, 1]
 
