@@ -11,6 +11,9 @@ Per policy (:func:`compare`):
 
 * ``energy_mj``: mean over episodes of the platoon's energy ``sum_i int (P_E + P_b) dt``
   (Eq. 5.39's energy term: fuel chemical energy plus the cells' chemical energy);
+* ``cell_energy_mj`` and ``soc_final_mean``: the cells' part of it and the mean final SOC.
+  The ECMS factor is fixed (not charge sustaining), so an energy difference between
+  policies smaller than their ``cell_energy_mj`` difference is not a fuel saving;
 * ``max_headway_error_m``: the largest ``|d_i - d0 - h v_i|`` of any vehicle in any episode
   (the leader's: its distance to the reference point);
 * ``collisions``: episodes that ended in a collision (:mod:`hevgym.envs.platoon_v0`);
@@ -122,6 +125,7 @@ def run_episode(env, policy, seed: int | None) -> dict[str, Any]:
     policy.reset()
     n = env.n
     energy = np.zeros(n)
+    cells = np.zeros(n)
     max_err = np.zeros(n)
     err_sq = np.zeros(n)
     min_gap = np.inf
@@ -133,6 +137,7 @@ def run_episode(env, policy, seed: int | None) -> dict[str, Any]:
         steps += 1
         rows = [info[a] for a in env.possible_agents]
         energy += [r["energy_j"] for r in rows]
+        cells += [r["battery_energy_j"] for r in rows]
         e = np.array([r["headway_error_m"] for r in rows])
         max_err = np.maximum(max_err, np.abs(e))
         err_sq += e * e * env.dt_s
@@ -143,6 +148,8 @@ def run_episode(env, policy, seed: int | None) -> dict[str, Any]:
     return {
         "energy_j": float(energy.sum()),
         "energy_per_vehicle_j": energy.tolist(),
+        "cell_energy_j": float(cells.sum()),
+        "soc_final": [r["soc"] for r in rows],
         "max_headway_error_m": float(max_err.max()),
         "max_headway_error_per_vehicle_m": max_err.tolist(),
         "headway_error_l2_m_s05": np.sqrt(err_sq).tolist(),
@@ -201,6 +208,8 @@ def compare(
             "policy": spec,
             "energy_mj": float(energy.mean()) * 1e-6,
             "energy_std_mj": float(energy.std()) * 1e-6,
+            "cell_energy_mj": float(np.mean([e["cell_energy_j"] for e in eps])) * 1e-6,
+            "soc_final_mean": float(np.mean([e["soc_final"] for e in eps])),
             "max_headway_error_m": float(max(e["max_headway_error_m"] for e in eps)),
             "mean_max_headway_error_m": float(np.mean([e["max_headway_error_m"] for e in eps])),
             "collisions": int(sum(e["collided"] for e in eps)),
