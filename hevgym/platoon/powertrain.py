@@ -12,7 +12,8 @@ change over the step:
   vehicle sharing a powertrain, which is also the step taken. Every component limit is a
   hard constraint inside the step (a traction shortfall lowers the achieved speed); braking
   beyond machine B's regeneration goes to the friction brakes, which close the gap
-  ``T_brk = T_B - T_A - T_d,com`` of Eq. 5.34. The SOC is a soft constraint through the
+  ``T_brk = T_B - T_A - T_d,com`` of Eq. 5.34; a vehicle at rest that stays at rest is
+  held by them (the powertrain delivers nothing). The SOC is a soft constraint through the
   penalty p(SOC) of Eq. 5.13.
 * :class:`PowerLimitFleet` (the simplified model of Fig. 5.4): the powertrain is replaced
   by vehicle power and force limits and an energy model with constant efficiencies.
@@ -353,14 +354,21 @@ class EECVTFleet:
     def _realise_group(self, pt, load, soc_des, f_cmd, v0, soc, g, dr, dt_s) -> Realised:
         """:meth:`realise` of the vehicles sharing powertrain ``pt`` (C-contiguous inputs)."""
         v1 = speed_for_force_batch(load, f_cmd, v0, dt_s, g, dr)
-        demand: Demand = pt.demand(v0, v1, dt_s, g, dr)
+        # A vehicle that stays at rest through the step is held by its friction brakes: the
+        # powertrain is asked for nothing (on a grade it would otherwise hold the vehicle
+        # with stalled machine torque, drawing the cells for no motion).
+        held = (v0 <= 0.0) & (v1 <= 0.0)
+        g_pt = np.where(held, 0.0, g) if held.any() else g
+        demand: Demand = pt.demand(v0, v1, dt_s, g_pt, dr)
         weight = self.equivalence * soc_penalty(soc, soc_des, self.soc_half_window)
         actions = self._candidates(pt, demand, soc)
         _, r = ecms_step(pt, demand, soc, weight, actions, dt_s)
         if np.array_equal(r.speed_mps, demand.speed_end_mps):
             achieved = demand.wheel_force_n  # the commanded speed was reached everywhere
         else:
-            achieved = pt.demand(v0, r.speed_mps, dt_s, g, dr).wheel_force_n
+            achieved = pt.demand(v0, r.speed_mps, dt_s, g_pt, dr).wheel_force_n
+        if held.any():  # the wheels' force at rest: the grade's (brakes), as PowerLimitFleet
+            achieved = np.where(held, load.weight_n * np.sin(np.arctan(g)), achieved)
         return Realised(r.speed_mps, r.soc, r.energy_fuel_j, r.energy_battery_j,
                         r.engine_power_w * dt_s, achieved, r.speed_error_mps > 1e-9)  # fmt: skip
 

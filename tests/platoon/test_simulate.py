@@ -167,6 +167,24 @@ def test_power_limit_model_stopping_regenerates_at_most_the_kinetic_energy(v0, f
     assert moving.speed_end_mps[0] > 0.0 and moving.wheel_force_n[0] == force
 
 
+@pytest.mark.parametrize("grade", [0.05, -0.05, 0.1])
+def test_a_vehicle_held_at_rest_costs_no_energy(grade):
+    # At rest with a command that cannot move it (or a brake command), the friction brakes
+    # hold the vehicle; the EECVT used to hold it with stalled machine torque instead
+    # (240 W on a 5 % grade for a van), drawing the cells for no motion.
+    vehicles = (preset("van-ch5"), preset("light-ch5"))
+    for fleet in (EECVTFleet(vehicles), PowerLimitFleet(vehicles)):
+        # Uphill a traction command below the grade force, downhill brake commands.
+        command = np.array([500.0, -5000.0]) if grade > 0 else np.array([-5000.0, -8000.0])
+        r = fleet.realise(command, np.zeros(2), fleet.initial_soc(),
+                          np.full(2, grade), np.zeros(2), 0.5)  # fmt: skip
+        assert np.all(r.speed_end_mps == 0.0)
+        assert np.all(r.fuel_energy_j == 0.0) and np.all(r.battery_energy_j == 0.0)
+        assert np.all(r.soc_end == fleet.initial_soc())
+        hold = np.array([v.mass_kg for v in vehicles]) * GRAVITY_MPS2 * np.sin(np.arctan(grade))
+        assert r.wheel_force_n == pytest.approx(hold, rel=1e-12)
+
+
 def test_without_drag_reduction_energy_is_the_sum_of_vehicles_alone(short_schedule):
     road = random_profile(np.random.default_rng(1), L)
     p = Platoon(("van-ch5", "light-ch5"), standstill_gap_m=8.0, drag_reduction=False)
