@@ -200,8 +200,14 @@ class OptimisationResult:
 
 
 def _slsqp(problem: PlatoonProblem, x_start: np.ndarray, model: str, maxiter: int,
-           fd_step: float, log: Callable[[str], None]) -> tuple[np.ndarray, float]:  # fmt: skip
-    """SLSQP on scaled variables with batched forward-difference gradients."""
+           fd_step: float, log: Callable[[str], None]
+           ) -> tuple[np.ndarray, float, dict]:  # fmt: skip
+    """SLSQP on scaled variables with batched forward-difference gradients.
+
+    Returns the best feasible design found, its cost [J] and SLSQP's exit status
+    (``slsqp_success``, ``slsqp_message``, ``slsqp_nit``): an iteration budget that ran
+    out is recorded, not hidden.
+    """
     cache: dict[bytes, tuple[float, np.ndarray]] = {}
     hi = np.array([b[1] for b in problem.z_bounds])
     scale: list[float] = []  # the objective is J / J(x_start): O(1) values and gradients
@@ -255,7 +261,9 @@ def _slsqp(problem: PlatoonProblem, x_start: np.ndarray, model: str, maxiter: in
         if cost[j] / scale[0] < c_best:
             x_best, c_best = cands[j], float(cost[j]) / scale[0]
     log(f"SLSQP[{model}] {out.message} nit={out.nit} cost={c_best * scale[0] * 1e-6:.4f} MJ")
-    return x_best, c_best * scale[0]
+    status = {"slsqp_success": bool(out.success), "slsqp_message": str(out.message),
+              "slsqp_nit": int(out.nit)}  # fmt: skip
+    return x_best, c_best * scale[0], status
 
 
 def _save(path: Path | None, state: dict) -> None:
@@ -372,15 +380,15 @@ def optimise(
     x_best = np.array(state["x"])
     c_best = state["cost_j"]
     if state["stage"] == "initial":
-        x_s, _ = _slsqp(problem, x_best, "simple", maxiter_simple, fd_step, log)
+        x_s, _, status = _slsqp(problem, x_best, "simple", maxiter_simple, fd_step, log)
         c_s = float(problem.evaluate(x_s, "full")[0][0])
-        history.append({"stage": "simple", "cost_j": c_s})
+        history.append({"stage": "simple", "cost_j": c_s, **status})
         if c_s < c_best and problem.feasible(x_s):
             x_best, c_best = x_s, c_s
         checkpoint("simple", x_best, c_best, init_cost, 0)
     if state["stage"] == "simple":
-        x_f, c_f = _slsqp(problem, x_best, "full", maxiter_full, fd_step, log)
-        history.append({"stage": "full", "cost_j": c_f})
+        x_f, c_f, status = _slsqp(problem, x_best, "full", maxiter_full, fd_step, log)
+        history.append({"stage": "full", "cost_j": c_f, **status})
         if c_f < c_best:
             x_best, c_best = x_f, c_f
         checkpoint("perturb", x_best, c_best, init_cost, 0)
@@ -406,10 +414,10 @@ def optimise(
             log(f"perturbation kept: {c_best * 1e-6:.4f} -> {cost[j] * 1e-6:.4f} MJ")
             x_best, c_best = cands[j], float(cost[j])
             history.append({"stage": "perturbation", "cost_j": c_best})
-            x_r, c_r = _slsqp(problem, x_best, "full", maxiter_restart, fd_step, log)
+            x_r, c_r, status = _slsqp(problem, x_best, "full", maxiter_restart, fd_step, log)
             if c_r < c_best:
                 x_best, c_best = x_r, c_r
-                history.append({"stage": "restart", "cost_j": c_best})
+            history.append({"stage": "restart", "cost_j": c_best, **status})
             fails = 0
             checkpoint("perturb", x_best, c_best, init_cost, fails)
         else:

@@ -121,6 +121,12 @@ def run_case(
             "max_headway_error_optimal_m": at_opt_dt[1]["max_headway_error_m"],
         },
         "x_optimal": res.x_optimal.tolist(),
+        # How each SLSQP stage ended (an iteration limit is not a converged optimum).
+        "slsqp_stages": [
+            {k: h[k] for k in ("stage", "slsqp_success", "slsqp_message", "slsqp_nit")}
+            for h in res.history
+            if "slsqp_success" in h
+        ],
         "evaluations": res.evaluations,
         "wall_s": time.perf_counter() - start,
         "optimisation_wall_s": res.wall_s,

@@ -41,6 +41,12 @@ def test_optimise_improves_stays_feasible_and_resumes(problem, tmp_path):
     saved = json.loads(state.read_text())
     assert saved["stage"] == "done"
     assert saved["cost_j"] == pytest.approx(res.optimal_cost_j)
+    # Each SLSQP stage records how it ended: one full-model iteration cannot converge, and
+    # the state says so instead of passing the budget's end off as an optimum.
+    by_stage = {h["stage"]: h for h in saved["history"]}
+    assert by_stage["full"]["slsqp_nit"] <= 1 and not by_stage["full"]["slsqp_success"]
+    assert "Iteration limit" in by_stage["full"]["slsqp_message"]
+    assert isinstance(by_stage["simple"]["slsqp_success"], bool)
     # Resuming a finished run re-evaluates nothing and returns the same design.
     before = problem.evaluations
     again = optimise(
