@@ -154,7 +154,7 @@ class PlatoonParallelEnv(ParallelEnv):
     | drag_reduction | bool | True | aerodynamic coupling Eq. 5.16-5.18 |
     | alpha | float | 1e4 | headway-error price of Eq. 5.39 [J/(m^2 s)] |
     | energy_scale_j | float | 1e5 | reward unit [J] |
-    | min_gap_m | float | 1.0 | collision threshold [m] |
+    | min_gap_m | float | 1.0 | collision threshold [m], at most the starting gap d0 + h v0 |
     | collision_penalty | float | 100 | added (negated) to every agent's reward |
     | lookahead_m | float | 100.0 | distance of the grade preview [m] |
     | initial_speed_mps | float | 0.0 | starting speed |
