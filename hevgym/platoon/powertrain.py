@@ -12,7 +12,8 @@ change over the step:
   vehicle sharing a powertrain, which is also the step taken. Every component limit is a
   hard constraint inside the step (a traction shortfall lowers the achieved speed); braking
   beyond machine B's regeneration goes to the friction brakes, which close the gap
-  ``T_brk = T_B - T_A - T_d,com`` of Eq. 5.34. The SOC is a soft constraint through the
+  ``T_brk = T_B - T_A - T_d,com`` of Eq. 5.34; a vehicle at rest that stays at rest is
+  held by them (the powertrain delivers nothing). The SOC is a soft constraint through the
   penalty p(SOC) of Eq. 5.13.
 * :class:`PowerLimitFleet` (the simplified model of Fig. 5.4): the powertrain is replaced
   by vehicle power and force limits and an energy model with constant efficiencies.
@@ -36,7 +37,10 @@ from hevgym.powertrain.eecvt import EECVT, Demand
 
 ArrayLike = np.typing.ArrayLike
 
-DEFAULT_EQUIVALENCE = 2.5  # s of f_C = s / Q_LHV (Eq. 5.12); a usual charge-sustaining value
+# s of f_C = s / Q_LHV (Eq. 5.12). Fixed, not tuned per design: on the study road it is not
+# charge sustaining (vans end at SOC 0.53-0.54 from 0.60; balancing needs s = 3.3-3.5, see
+# hevgym.platoon.charge_balance and docs/reproduction/ch5.md).
+DEFAULT_EQUIVALENCE = 2.5
 DEFAULT_SOC_HALF_WINDOW = 0.1  # (SOC_high - SOC_low) / 2 of Eq. 5.13 around SOC_des
 DEFAULT_CANDIDATES = 21  # ECMS candidate actions on [-1, 1]
 
@@ -106,6 +110,29 @@ def speed_for_force_batch(
     disc = np.maximum(qb**2 - 4.0 * qa * qc, 0.0)
     s = 2.0 * (-qc) / (qb + np.sqrt(disc))
     return np.maximum(s - speed_mps, 0.0)
+
+
+def force_for_speed_batch(
+    coef: LoadCoefficients,
+    speed_start_mps: np.ndarray,
+    speed_end_mps: np.ndarray,
+    dt_s: float,
+    grade: np.ndarray,
+    drag_reduction: np.ndarray,
+) -> np.ndarray:
+    """Wheel force that takes every vehicle from one speed to the next in a step [N].
+
+    ``F = m_eq (v1 - v0) / dt + R((v0 + v1) / 2)`` (Eq. 5.15-5.16) with the resistance of
+    :func:`hevgym.physics.road.road_load` at the step's mean speed (rolling resistance only
+    while moving), the convention of ``EECVT.demand``: the inverse of
+    :func:`speed_for_force_batch` wherever that did not stop the vehicle.
+    """
+    theta = np.arctan(grade)
+    v_mean = 0.5 * (speed_start_mps + speed_end_mps)
+    rolling = np.where(v_mean > 0.0, coef.rolling_n, 0.0) * np.cos(theta)
+    aero = coef.half_rho_cd * (1.0 - drag_reduction) * coef.area_m2 * v_mean * np.abs(v_mean)
+    inertia = coef.equivalent_mass_kg * (speed_end_mps - speed_start_mps) / dt_s
+    return inertia + rolling + aero + coef.weight_n * np.sin(theta)
 
 
 def speed_for_force(
@@ -236,8 +263,12 @@ class EECVTFleet:
     ) -> None:
         if not 0.0 < soc_half_window <= 0.5:
             raise ConfigError(f"soc_half_window={soc_half_window!r} is outside (0, 0.5]")
-        if int(n_candidates) < 2:
-            raise ConfigError(f"n_candidates={n_candidates!r} must be >= 2")
+        # s prices battery energy against fuel (Eq. 5.12): zero, negative or NaN would make
+        # the ECMS draw the battery for free (or be rewarded for it, or pick at random).
+        if not (np.isfinite(equivalence) and 0.0 < equivalence <= 100.0):
+            raise ConfigError(f"equivalence={equivalence!r} is outside the valid range (0, 100]")
+        if int(n_candidates) != n_candidates or int(n_candidates) < 2:
+            raise ConfigError(f"n_candidates={n_candidates!r} must be an integer >= 2")
         self.vehicles = tuple(vehicles)
         self.equivalence = float(equivalence)
         self.soc_half_window = float(soc_half_window)
@@ -323,14 +354,21 @@ class EECVTFleet:
     def _realise_group(self, pt, load, soc_des, f_cmd, v0, soc, g, dr, dt_s) -> Realised:
         """:meth:`realise` of the vehicles sharing powertrain ``pt`` (C-contiguous inputs)."""
         v1 = speed_for_force_batch(load, f_cmd, v0, dt_s, g, dr)
-        demand: Demand = pt.demand(v0, v1, dt_s, g, dr)
+        # A vehicle that stays at rest through the step is held by its friction brakes: the
+        # powertrain is asked for nothing (on a grade it would otherwise hold the vehicle
+        # with stalled machine torque, drawing the cells for no motion).
+        held = (v0 <= 0.0) & (v1 <= 0.0)
+        g_pt = np.where(held, 0.0, g) if held.any() else g
+        demand: Demand = pt.demand(v0, v1, dt_s, g_pt, dr)
         weight = self.equivalence * soc_penalty(soc, soc_des, self.soc_half_window)
         actions = self._candidates(pt, demand, soc)
         _, r = ecms_step(pt, demand, soc, weight, actions, dt_s)
         if np.array_equal(r.speed_mps, demand.speed_end_mps):
             achieved = demand.wheel_force_n  # the commanded speed was reached everywhere
         else:
-            achieved = pt.demand(v0, r.speed_mps, dt_s, g, dr).wheel_force_n
+            achieved = pt.demand(v0, r.speed_mps, dt_s, g_pt, dr).wheel_force_n
+        if held.any():  # the wheels' force at rest: the grade's (brakes), as PowerLimitFleet
+            achieved = np.where(held, load.weight_n * np.sin(np.arctan(g)), achieved)
         return Realised(r.speed_mps, r.soc, r.energy_fuel_j, r.energy_battery_j,
                         r.engine_power_w * dt_s, achieved, r.speed_error_mps > 1e-9)  # fmt: skip
 
@@ -347,11 +385,18 @@ class PowerLimitFleet:
     ``P_E + P_b = max(P_w, 0) / (eta_f eta_E) - min(max(-P_w, 0), P_B,max) eta_f eta_regen``
 
     with eta_E the engine's best brake efficiency (from its fuel map), eta_f the final
-    drive's, and eta_regen = 0.85 machine-to-cell efficiency (SOC is not tracked). Used only
-    to warm-start the optimisation; the full model then corrects it.
+    drive's, and eta_regen = 0.85 machine-to-cell efficiency (SOC is not tracked). ``P_w``
+    is the power of the force realised at the wheels: where a braking command would stop
+    the vehicle within the step, the force that stops it (so regeneration never exceeds the
+    kinetic energy released). Used to warm-start the optimisation (the full model then
+    corrects it) and as the env's fast model.
     """
 
     def __init__(self, vehicles: tuple[VehicleParams, ...], *, regen_efficiency: float = 0.85):
+        if not (np.isfinite(regen_efficiency) and 0.0 <= regen_efficiency <= 1.0):
+            raise ConfigError(
+                f"regen_efficiency={regen_efficiency!r} is outside the valid range [0, 1]"
+            )
         self.vehicles = tuple(vehicles)
         self.regen_efficiency = float(regen_efficiency)
         f_peak, p_max, p_regen, eta_e = [], [], [], []
@@ -387,6 +432,14 @@ class PowerLimitFleet:
         f_max = np.minimum(self.force_peak_n, self.power_max_w / v_eff)
         f = np.minimum(force_n, f_max)
         v1 = speed_for_force_batch(self.load, f, speed_mps, dt_s, grade, drag_reduction)
+        stopped = v1 <= 0.0
+        if stopped.any():
+            # A brake command that would reverse the vehicle stops it instead (the brakes
+            # hold): the force at the wheels is the one that stops it within the step, not
+            # the command. Pricing the command would regenerate more than the kinetic
+            # energy the vehicle had (3x at 1 m/s under full braking).
+            held = force_for_speed_batch(self.load, speed_mps, v1, dt_s, grade, drag_reduction)
+            f = np.where(stopped, held, f)
         p_w = f * 0.5 * (speed_mps + v1)
         p_drive = np.maximum(p_w, 0.0)
         traction = p_drive / self._traction_efficiency
