@@ -50,9 +50,17 @@ def require(module: str, extra: str):
 
 
 def check_range(name: str, value: float, low: float | None, high: float | None) -> None:
-    """Raise :class:`ConfigError` unless ``low <= value <= high`` (None = unbounded)."""
+    """Raise :class:`ConfigError` unless ``low <= value <= high`` (None = unbounded).
+
+    ``value`` must be a number: a string (``"1"``) or a bool (``True``), which ``float``
+    would turn into one, is refused as not a number.
+    """
     import math
 
+    import numpy as np
+
+    if isinstance(value, (str, bytes, bool, np.bool_)):
+        raise ConfigError(f"{name}={value!r} is not a number")
     try:
         v = float(value)
     except (TypeError, ValueError):

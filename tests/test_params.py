@@ -254,3 +254,21 @@ def test_load_vehicle_from_yaml_path(tmp_path):
         load_vehicle(str(path))
     with pytest.raises(TypeError):
         load_vehicle(42)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("value", ["1", b"1", True, np.bool_(False)])
+def test_check_range_refuses_strings_and_bools(value):
+    """A number written as a string, or a bool, is not silently read as a number."""
+    from hevgym.errors import check_range
+
+    with pytest.raises(ConfigError, match=r"dt_s=.* is not a number"):
+        check_range("dt_s", value, 0.0, None)
+
+
+def test_check_range_takes_numbers_of_every_kind():
+    from hevgym.errors import check_range
+
+    for value in (1, 1.0, np.float32(1.0), np.int64(1), np.array(1.0)):
+        check_range("dt_s", value, 0.0, 2.0)
+    with pytest.raises(ConfigError, match=r"outside the valid range \[0, 2\]"):
+        check_range("dt_s", 3, 0.0, 2.0)

@@ -122,7 +122,7 @@ def test_vector_env_errors_and_pickling():
     ("kwargs", "match"),
     [
         ({"num_envs": 2.5}, r"num_envs=2\.5 must be a whole number"),
-        ({"num_envs": True}, "num_envs=True must be a whole number"),
+        ({"num_envs": True}, "num_envs=True is not a number"),
         ({"num_envs": 0}, r"num_envs=0 is outside the valid range \[1, "),
         ({"num_envs": 2, "max_episode_steps": 7.5}, "max_episode_steps=7.5 must be a whole"),
     ],
