@@ -350,18 +350,19 @@ def build_callbacks(
             return max_wall_s is None or clock.elapsed_s() < max_wall_s
 
     class EpisodeLogger(BaseCallback):
-        """Log the SOC-corrected MPG of finished training episodes to TensorBoard."""
+        """Log the SOC-corrected MPG of finished training episodes to TensorBoard.
+
+        The tag is ``train/mpg_soc_corrected_eq330``: a training episode's summary holds
+        the env's Eq. 3.30 figure, not the harness's Eq. 3.30/3.31 one that the evaluation
+        logs as ``eval/mpg_soc_corrected``, so the two tags are not the same quantity.
+        """
 
         def _on_step(self) -> bool:
-            from agents.evaluate import summary_mpg
-
             for info in self.locals.get("infos", []):
                 summary = info.get("episode_summary")
-                if summary:
-                    try:
-                        self.logger.record_mean("train/mpg_soc_corrected", summary_mpg(summary))
-                    except KeyError:
-                        pass
+                mpg = summary.get("mpg_soc_corrected_eq330") if summary else None
+                if mpg is not None:
+                    self.logger.record_mean("train/mpg_soc_corrected_eq330", float(mpg))
             return True
 
     class TqdmProgress(BaseCallback):
