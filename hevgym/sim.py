@@ -46,8 +46,8 @@ import numpy as np
 from hevgym import metrics
 from hevgym.controllers.driver import (
     STOP_DECEL_MPS2,
-    STOP_SPEED_MPS,
     PIDriver,
+    holds_at_rest,
     throttle_brake,
 )
 from hevgym.controllers.rule_based import (
@@ -908,10 +908,10 @@ def _integrate_driver(lon, driver, capacity_nm, v0, vr0, vr1, grade, m, h, a_cap
         for k in range(m):
             starts.append(speed)
             ref = refs[k]
-            if ref == 0.0 and speed <= STOP_SPEED_MPS:
-                # The driver stops and holds the vehicle with the brakes (holds_at_rest): no
-                # request, the integral frozen; the brakes take the last <= 0.1 m/s and
-                # react the road load (a grade) at a standstill.
+            if holds_at_rest(ref, speed):
+                # The driver stops and holds the vehicle with the brakes: no request, the
+                # integral frozen; the brakes take the last <= 0.1 m/s and react the road
+                # load (a grade) at a standstill.
                 speed = max(speed - STOP_DECEL_MPS2 * h, 0.0)
                 err = speed  # the reference is at rest
                 if err > err_max:
