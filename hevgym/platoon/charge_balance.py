@@ -25,6 +25,7 @@ from hevgym.errors import ConfigError, ConvergenceError
 from hevgym.platoon.road import GradeProfile
 from hevgym.platoon.schedule import N_DC_DEFAULT, DriveSchedule
 from hevgym.platoon.simulate import DEFAULT_ALPHA, EpisodeResult, simulate
+from hevgym.platoon.studies import platoon_for_case
 from hevgym.platoon.vehicles import Platoon
 
 EQUIVALENCE_BOUNDS = (1.0, 6.0)  # bracket of the bisection on s [-]
@@ -119,20 +120,6 @@ def charge_balanced(
         else:
             hi = mid
     return ChargeBalanced(best[0], best[1], best[2], False, int(max_iter))
-
-
-def platoon_for_case(case: str) -> Platoon:
-    """The platoon of a study case name (``homogeneous_d0_3m``, ``heterogeneous_order_2``)."""
-    from hevgym.platoon.studies import HETEROGENEOUS_GAP_M
-    from hevgym.platoon.vehicles import heterogeneous, homogeneous
-
-    if case.startswith("homogeneous_d0_") and case.endswith("m"):
-        return homogeneous(2, float(case[len("homogeneous_d0_") : -1]))
-    if case.startswith("heterogeneous_order_"):
-        return heterogeneous(int(case[len("heterogeneous_order_") :]), HETEROGENEOUS_GAP_M)
-    raise ConfigError(
-        f"case={case!r} is not a study case: homogeneous_d0_<G>m or heterogeneous_order_<K>"
-    )
 
 
 def balance_case(row: dict, *, dt_s: float = 0.1, road: GradeProfile | None = None) -> dict:

@@ -138,16 +138,37 @@ def run_case(
     return row, problem, res.x_optimal
 
 
+def homogeneous_case(gap_m: float) -> str:
+    """The ``case`` name of the two-van study with standstill gap ``gap_m`` (Table 5.4)."""
+    return f"homogeneous_d0_{gap_m:g}m"
+
+
+def heterogeneous_case(order: int) -> str:
+    """The ``case`` name of the heterogeneous study in order ``order`` (Table 5.7)."""
+    return f"heterogeneous_order_{order}"
+
+
+def platoon_for_case(case: str) -> Platoon:
+    """The platoon of a study case name (:func:`homogeneous_case`, :func:`heterogeneous_case`)."""
+    if case.startswith("homogeneous_d0_") and case.endswith("m"):
+        return homogeneous(2, float(case[len("homogeneous_d0_") : -1]))
+    if case.startswith("heterogeneous_order_"):
+        return heterogeneous(int(case[len("heterogeneous_order_") :]), HETEROGENEOUS_GAP_M)
+    raise ConfigError(
+        f"case={case!r} is not a study case: homogeneous_d0_<G>m or heterogeneous_order_<K>"
+    )
+
+
 def homogeneous_study(gaps=HOMOGENEOUS_GAPS_M, **kw) -> list[dict]:
     """Table 5.4: two vans, d_2,0 = 3, 10, 30 m."""
-    return [run_case(f"homogeneous_d0_{g:g}m", homogeneous(2, g),
+    return [run_case(homogeneous_case(g), homogeneous(2, g),
                      seed_values=SEED_TABLE_5_4.get(float(g)), **kw)[0]
             for g in gaps]  # fmt: skip
 
 
 def heterogeneous_study(orders=tuple(range(1, 7)), **kw) -> list[dict]:
     """Table 5.7: heavy, medium and light in the six orders of Table 5.6."""
-    return [run_case(f"heterogeneous_order_{k}", heterogeneous(k, HETEROGENEOUS_GAP_M),
+    return [run_case(heterogeneous_case(k), heterogeneous(k, HETEROGENEOUS_GAP_M),
                      seed_values=SEED_TABLE_5_7.get(int(k)), **kw)[0]
             for k in orders]  # fmt: skip
 
@@ -157,7 +178,7 @@ def scenarios_study(gap_m: float = 30.0, **kw) -> list[dict]:
 
     The controllers are the optimal ones for ``d_2,0 = gap_m`` (optimised first if needed).
     """
-    base, problem, x_opt = run_case(f"homogeneous_d0_{gap_m:g}m", homogeneous(2, gap_m),
+    base, problem, x_opt = run_case(homogeneous_case(gap_m), homogeneous(2, gap_m),
                                     seed_values=SEED_TABLE_5_4.get(float(gap_m)), **kw)  # fmt: skip
     start = time.perf_counter()
     n_dc = problem.n_dc
@@ -223,11 +244,11 @@ def decomposition_study(gaps=HOMOGENEOUS_GAPS_M, orders=(), **kw) -> list[dict]:
     first runs) the optimisations of the homogeneous and heterogeneous studies."""
     rows = []
     for g in gaps:
-        _, problem, x_opt = run_case(f"homogeneous_d0_{g:g}m", homogeneous(2, g),
+        _, problem, x_opt = run_case(homogeneous_case(g), homogeneous(2, g),
                                      seed_values=SEED_TABLE_5_4.get(float(g)), **kw)  # fmt: skip
         rows += _decompose(f"d0_{g:g}m", problem, x_opt)
     for k in orders:
-        _, problem, x_opt = run_case(f"heterogeneous_order_{k}",
+        _, problem, x_opt = run_case(heterogeneous_case(k),
                                      heterogeneous(k, HETEROGENEOUS_GAP_M),
                                      seed_values=SEED_TABLE_5_7.get(int(k)), **kw)  # fmt: skip
         rows += _decompose(f"order_{k}", problem, x_opt)
