@@ -69,6 +69,9 @@ _SHORTFALL_PASSES = 40
 # Bisection steps refining the speed reached where the limits loosen at lower speed
 # (2^-16 of the gap to the last speed out of reach: 3e-5 m/s for a 2 m/s gap).
 _SHORTFALL_REFINE_STEPS = 16
+# So a step's speed reached lies below the fastest end speed within reach by at most this
+# fraction of the gap it bisected (from the speed after the passes to one out of reach).
+SHORTFALL_SPEED_RESOLUTION = 2.0**-_SHORTFALL_REFINE_STEPS
 
 _NO_ERRSTATE = contextlib.nullcontext()
 
@@ -591,24 +594,10 @@ class EECVT:
             p_dis_max = p_dis_max - _ripple_load_w[0]
             p_chg_max = p_chg_max + _ripple_load_w[1]
 
-        w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea, p_eb = self._resolve(
-            d, w_e, t_e_env, p_dis_max, p_chg_max
+        d, w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea, p_eb = self._traction(
+            d, shape, w_e, t_e_env, p_dis_max, p_chg_max, dt
         )
         flags |= lim_flags
-
-        # Traction shortfall: B at its upper bound cannot close the gap. Every limit is
-        # applied again at the speed the vehicle does reach (see _resolve_shortfall).
-        short = (t_b + t_e - t_brk) < d.shaft_torque_nm - 1e-6
-        if ops.any_true(short):
-            flags |= ops.where(short, SHORTFALL, 0)
-            d, t_b, t_brk, t_e, f_short = self._resolve_shortfall(
-                d, short, shape, w_e, t_e_env, t_b, t_e, t_brk, p_dis_max, p_chg_max, dt
-            )
-            flags |= f_short
-            w_d = d.shaft_speed_rad_s
-            w_a = w_e - w_d
-            t_a_cap = machine_model.max_torque_nm(v.machine_a, w_a)
-            p_ea = p_eb = None  # the machines' speeds and torques changed
         over_a = (flags & A_TORQUE_LIMIT) != 0
         t_cmd_env = ops.minimum(ops.maximum(t_cmd, 0.0), t_a_cap)
         derated = t_e < ops.where(on, t_cmd_env, 0.0) - 1e-9
@@ -696,7 +685,61 @@ class EECVT:
         _, _, t_b, t_brk, t_e, *_ = self._resolve(demand, w_e, t_e, p_dis, p_chg)
         return demand.shaft_torque_nm - (t_b + t_e - t_brk)
 
+    def speed_reached(
+        self,
+        demand: Demand,
+        engine_on: np.ndarray,
+        engine_speed_rad_s: np.ndarray,
+        engine_torque_nm: np.ndarray,
+        dt_s: np.ndarray,
+        p_discharge_max_w: np.ndarray,
+        p_charge_max_w: np.ndarray,
+    ) -> np.ndarray:
+        """End speed a step reaches when the battery's terminal-power window is given [m/s].
+
+        :meth:`step` resolves the same limits inside the window its SOC gives
+        (:meth:`battery_window`); here the window is the caller's, so it serves bounds over
+        every SOC (:mod:`hevgym.powertrain.reach`). The trace's end speed where the demand
+        is within reach, else the shortfall resolution's speed. A vehicle's ripple loss
+        (which narrows the window in :meth:`step`) is not booked. The other arguments are
+        those of :meth:`step`.
+        """
+        on = np.asarray(engine_on, dtype=bool)
+        w_cmd = np.asarray(engine_speed_rad_s, dtype=float)
+        t_cmd = np.asarray(engine_torque_nm, dtype=float)
+        dt = np.asarray(dt_s, dtype=float)
+        p_dis = np.asarray(p_discharge_max_w, dtype=float)
+        p_chg = np.asarray(p_charge_max_w, dtype=float)
+        shape = _common_shape(demand.speed_end_mps, on, w_cmd, t_cmd, dt, p_dis, p_chg)
+        w_e, _, t_e = self._engine_envelope(_broadcast(on, shape), w_cmd, t_cmd)
+        d = self._traction(demand, shape, w_e, t_e, p_dis, p_chg, dt)[0]
+        return _broadcast(d.speed_end_mps, shape)
+
     # --- internals --------------------------------------------------------------------------
+
+    def _traction(self, d: Demand, shape, w_e, t_e_env, p_dis_max, p_chg_max, dt):
+        """:meth:`_resolve`, and where B at its upper bound cannot close the gap, the speed
+        the vehicle does reach with every limit applied again there
+        (:meth:`_resolve_shortfall`).
+
+        Returns ``(d, w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea, p_eb)``: ``d`` the
+        demand of the speed reached, the rest as :meth:`_resolve` returns them.
+        """
+        w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea, p_eb = self._resolve(
+            d, w_e, t_e_env, p_dis_max, p_chg_max
+        )
+        short = (t_b + t_e - t_brk) < d.shaft_torque_nm - 1e-6
+        if ops.any_true(short):
+            flags |= ops.where(short, SHORTFALL, 0)
+            d, t_b, t_brk, t_e, f_short = self._resolve_shortfall(
+                d, short, shape, w_e, t_e_env, t_b, t_e, t_brk, p_dis_max, p_chg_max, dt
+            )
+            flags |= f_short
+            w_d = d.shaft_speed_rad_s
+            w_a = w_e - w_d
+            t_a_cap = machine_model.max_torque_nm(self.vehicle.machine_a, w_a)
+            p_ea = p_eb = None  # the machines' speeds and torques changed
+        return d, w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea, p_eb
 
     def _engine_envelope(self, on, w_cmd, t_cmd):
         """The commanded engine point within the engine's envelope (Eq. 5.3): ``(speed,
