@@ -12,7 +12,10 @@ against the sweep's 6.6 %, all of the kind that does not reach the band in 30 pa
 as a sweep of valid designs (``evaluate_design(valid_only=True)``: ECMS only where Table 4.7
 holds, as the dissertation's study sampled valid designs); it reports all designs per second
 and the valid ones evaluated per second (the 48-design sample holds only 10 valid designs,
-too few for that rate).
+too few for that rate). The ``_screened`` variants run the same samples with the trace
+screen (``evaluate_design(screen_trace=True)``): designs that no controller could drive
+within the trace-following tolerance are reported infeasible before ECMS is tuned; they
+also report how many designs the screen decided (``screened``).
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from __future__ import annotations
 import functools
 import time
 from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
 
 N_DESIGNS = 8
 SWEEP_N, SWEEP_SEED = 240, 0
@@ -44,22 +49,30 @@ def _representative(workers: int = 2) -> dict[str, float]:
     return _rate(_representative_designs(), workers)
 
 
-def _representative_valid_only(workers: int = 2) -> dict[str, float]:
+def _representative_screened(workers: int = 2) -> dict[str, float]:
+    """The representative sample with the trace screen."""
+    return _rate(_representative_designs(), workers, screen_trace=True)
+
+
+def _representative_valid_only(workers: int = 2, screen_trace: bool = False) -> dict[str, float]:
     """Every 10th design of the sweep as a sweep of valid designs only (``valid_only``):
     ECMS runs on the designs that meet Table 4.7, the others get their violations and J_c."""
-    return _rate(_representative_designs(VALID_ONLY_STRIDE), workers, valid_only=True)
+    designs = _representative_designs(VALID_ONLY_STRIDE)
+    return _rate(designs, workers, valid_only=True, screen_trace=screen_trace)
 
 
-def _timed_evaluation(x, valid_only: bool) -> tuple[dict, float]:
+def _timed_evaluation(x, valid_only: bool, screen_trace: bool) -> tuple[dict, float]:
     """``evaluate_design(x)`` and the CPU time of the worker process it took [s]."""
     from hevgym.design.evaluator import evaluate_design
 
     cpu0 = time.process_time()
-    result = evaluate_design(x, valid_only=valid_only)
+    result = evaluate_design(x, valid_only=valid_only, screen_trace=screen_trace)
     return result, time.process_time() - cpu0
 
 
-def _rate(designs, workers: int, valid_only: bool = False) -> dict[str, float]:
+def _rate(
+    designs, workers: int, valid_only: bool = False, screen_trace: bool = False
+) -> dict[str, float]:
     """Designs per second of ``evaluate_design`` over ``designs`` on a process pool.
 
     ``designs_per_cpu_s_times_workers`` is the rate the workers' CPU time implies with each
@@ -67,7 +80,9 @@ def _rate(designs, workers: int, valid_only: bool = False) -> dict[str, float]:
     time other processes take the cores, the CPU time does not.
     """
     n = len(designs)
-    evaluate = functools.partial(_timed_evaluation, valid_only=valid_only)
+    evaluate = functools.partial(
+        _timed_evaluation, valid_only=valid_only, screen_trace=screen_trace
+    )
     start = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as pool:
         pairs = list(pool.map(evaluate, designs))
@@ -85,9 +100,15 @@ def _rate(designs, workers: int, valid_only: bool = False) -> dict[str, float]:
         "target_designs_per_s": 11.0,
         "seed_designs_per_s": 2.0 / 120.0,
     }
-    if valid_only:  # the valid designs are the ones ECMS ran on (an MPG or its error)
-        valid = sum(r["mpg_combined"] is not None or r["error"] is not None for r in results)
+    if valid_only:  # the valid designs: those that meet Table 4.7 (ECMS or the screen ran)
+        from hevgym.design.constraints import meets_table_4_7
+
+        valid = int(np.sum(meets_table_4_7([r["violations"] for r in results])))
         out.update(valid=float(valid), valid_designs_per_s=valid / wall)
+    if screen_trace:
+        screened = sum(r["mpg_combined"] is None and r["error"] is None
+                       and "speed_error_floor_mps" in r for r in results)  # fmt: skip
+        out["screened"] = float(screened)
     return out
 
 
@@ -106,4 +127,9 @@ BENCHMARKS = [
     ("design.sweep_throughput_2_workers", _throughput),
     ("design.sweep_throughput_representative", _representative),
     ("design.sweep_throughput_representative_valid_only", _representative_valid_only),
+    ("design.sweep_throughput_representative_screened", _representative_screened),
+    (
+        "design.sweep_throughput_representative_valid_only_screened",
+        functools.partial(_representative_valid_only, screen_trace=True),
+    ),
 ]

@@ -30,7 +30,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     x = np.array(_floats(args.x, len(NAMES), "x"))
     start = time.perf_counter()
     result = evaluate_design(
-        x, reading=args.reading, architecture=args.architecture, retry_settled=args.retry_settled
+        x,
+        reading=args.reading,
+        architecture=args.architecture,
+        retry_settled=args.retry_settled,
+        screen_trace=args.screen_trace,
     )
     result["wall_s"] = time.perf_counter() - start
     result["j"] = (
@@ -42,6 +46,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         x=dict(zip(NAMES, x.tolist(), strict=True)),
         alpha=args.alpha,
         retry_settled=bool(args.retry_settled),
+        screen_trace=bool(args.screen_trace),
     )
     for key in ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "j"):
         v = result.get(key)
@@ -96,11 +101,15 @@ def _sweep_settings(args: argparse.Namespace) -> dict[str, object]:
     evaluator, and for ECMS the keywords :func:`evaluate_design` takes."""
     if args.static:
         return {"evaluator": "static"}
+    if args.screen_trace and args.architecture != "eecvt":
+        raise ConfigError(f"--screen-trace needs --architecture eecvt, got {args.architecture!r}")
     return {
         "evaluator": "ecms",
         "architecture": args.architecture,
         "valid_only": bool(args.valid_only),
         "retry_settled": bool(args.retry_settled),
+        # Recorded only where set, so stores started before the option resume as they were.
+        **({"screen_trace": True} if args.screen_trace else {}),
     }
 
 
@@ -342,6 +351,15 @@ def _retry_argument(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _screen_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--screen-trace",
+        action="store_true",
+        help="before ECMS, bound the speed error any controller could have; a design that "
+        "trails a trace by more than 0.5 m/s even so is reported infeasible without MPGs",
+    )
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("design", help="co-design of the EECVT (Chapter 4)")
     dsub = parser.add_subparsers(dest="design_command", metavar="ACTION", required=True)
@@ -352,6 +370,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--reading", choices=("consistent", "printed"), default="consistent")
     _architecture_argument(p)
     _retry_argument(p)
+    _screen_argument(p)
     add_json_argument(p)
     p.set_defaults(func=_evaluate)
 
@@ -374,6 +393,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     _architecture_argument(p)
     _retry_argument(p)
+    _screen_argument(p)
     add_json_argument(p)
     p.set_defaults(func=_sweep)
 

@@ -12,8 +12,10 @@ designs settles at (:data:`INITIAL_FACTORS`); HWFET starts from UDDS's tuned fac
 81-level grid from the 41-level search's closest factor (neighbouring problems have nearly
 the same factor, so the search needs fewer passes; any factor it accepts meets the same
 tolerance). A design that cannot follow a trace within ``MAX_SPEED_ERROR_MPS`` violates
-``trace_following``. A design whose cycle cannot be balanced is reported with the error
-instead of a number. The function is picklable, so sweeps run it in worker processes or on
+``trace_following``; with ``screen_trace`` a design that no controller could drive within
+that error (:func:`hevgym.powertrain.reach.fastest_speeds`) is reported so before ECMS is
+tuned. A design whose cycle cannot be balanced is reported with the error instead of a
+number. The function is picklable, so sweeps run it in worker processes or on
 Ray unchanged.
 """
 
@@ -28,7 +30,7 @@ from hevgym import cycles as cycles_mod
 from hevgym.design.constraints import violations
 from hevgym.design.costs import combined_mpg, component_cost
 from hevgym.design.space import as_designs, vehicle_for_design
-from hevgym.errors import ConvergenceError, InfeasibleError
+from hevgym.errors import ConfigError, ConvergenceError, InfeasibleError
 
 URBAN, HIGHWAY = "udds", "hwfet"
 CANDIDATE_LEVELS = (41, 81)  # ECMS action grids tried in turn (see ecms_mpg)
@@ -99,6 +101,7 @@ def evaluate_design(
     architecture: str = "eecvt",
     valid_only: bool = False,
     retry_settled: bool = False,
+    screen_trace: bool = False,
 ) -> dict[str, Any]:
     """Evaluate one design (Table 4.1 units) with true ECMS; see the module docstring.
 
@@ -108,7 +111,12 @@ def evaluate_design(
     sampled "valid powertrain designs"): a design that breaks a constraint is returned with
     its violations, J_c and no MPG (``error`` None: it was not evaluated, not failed).
     ``retry_settled`` searches a grid again on settled estimates where the first search
-    runs out of passes (see :func:`ecms_mpg`).
+    runs out of passes (see :func:`ecms_mpg`). ``screen_trace`` (EECVT only) first follows
+    both cycles as fast as any of ECMS's candidate commands allows in the widest battery
+    window any SOC gives (:func:`trace_error_floor`); a design that trails a trace by more
+    than :data:`MAX_SPEED_ERROR_MPS` even so is returned infeasible with
+    ``trace_following`` and ``speed_error_floor_mps``, without MPGs: ECMS would find the
+    same violation (its largest error is at least that floor), or fail to balance the cycle.
 
     Returns
     -------
@@ -116,9 +124,14 @@ def evaluate_design(
         ``feasible``, ``violations`` (constraint names), ``mpg_udds``, ``mpg_hwfet``,
         ``mpg_combined``, ``j_c``, ``equivalence_udds``, ``equivalence_hwfet``,
         ``max_speed_error_mps`` (the largest speed error behind either trace [m/s]; these
-        three where ECMS balances both cycles), ``wall_s``, ``error`` (None unless ECMS
-        could not balance a cycle).
+        three where ECMS balances both cycles), ``speed_error_floor_mps`` (with
+        ``screen_trace``: the least largest speed error any controller could have [m/s]),
+        ``wall_s``, ``error`` (None unless ECMS could not balance a cycle).
     """
+    if screen_trace and architecture != "eecvt":
+        raise ConfigError(
+            f"screen_trace needs architecture 'eecvt' (its speed_reached), got {architecture!r}"
+        )
     start = time.perf_counter()
     x = as_designs(x)[0]
     vehicle = vehicle_for_design(x)
@@ -128,6 +141,13 @@ def evaluate_design(
     if valid_only and broken:
         out["wall_s"] = time.perf_counter() - start
         return out
+    if screen_trace:
+        floor = trace_error_floor(vehicle, (_cycle(urban), _cycle(highway)))
+        out["speed_error_floor_mps"] = floor
+        if floor > MAX_SPEED_ERROR_MPS:
+            out.update(violations=[*broken, "trace_following"], feasible=False)
+            out["wall_s"] = time.perf_counter() - start
+            return out
     try:
         mpg_u, s_u, err_u = ecms_mpg(
             vehicle, _cycle(urban), architecture, retry_settled=retry_settled
@@ -152,6 +172,28 @@ def evaluate_design(
             out["feasible"] = False
     out["wall_s"] = time.perf_counter() - start
     return out
+
+
+def trace_error_floor(vehicle, cycles, stop_above: float | None = MAX_SPEED_ERROR_MPS) -> float:
+    """The least largest speed error behind ``cycles`` any controller could have [m/s].
+
+    The EECVT of ``vehicle`` follows each cycle as fast as any command of ECMS's candidate
+    grids (:data:`CANDIDATE_LEVELS`, both of them) allows inside the widest battery window
+    over the SOC range (:func:`hevgym.powertrain.reach.fastest_speeds`). It stops at the
+    first cycle whose floor passes ``stop_above`` (None: every cycle in full), so a floor
+    above ``stop_above`` is a lower bound of the true floor, which is all the verdict needs.
+    """
+    from hevgym.powertrain.eecvt import EECVT
+    from hevgym.powertrain.reach import fastest_speeds
+
+    pt = EECVT(vehicle)
+    actions = np.unique(np.concatenate([np.linspace(-1, 1, n) for n in CANDIDATE_LEVELS]))
+    floor = 0.0
+    for cycle in cycles:
+        floor = max(floor, fastest_speeds(pt, cycle, actions, stop_above).max_error_mps)
+        if stop_above is not None and floor > stop_above:
+            break
+    return floor
 
 
 def _tune(pt, cycle, levels: int, initial: tuple[float, ...], retry_settled: bool):

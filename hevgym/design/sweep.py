@@ -47,8 +47,9 @@ RESULT_FIELDS = (
     "error",
 )
 # Result fields added since the first stores; a store, CSV or Parquet file without them reads
-# as nulls (the largest speed error behind either trace [m/s], for the trace-following check).
-OPTIONAL_FIELDS = ("max_speed_error_mps",)
+# as nulls: the largest speed error behind either trace [m/s], for the trace-following check,
+# and the least one any controller could have (the evaluator's ``screen_trace``) [m/s].
+OPTIONAL_FIELDS = ("max_speed_error_mps", "speed_error_floor_mps")
 # The result fields stored as numbers (null where a design has none).
 _NUMERIC = ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s")
 
@@ -420,12 +421,17 @@ def failure_kind(error: str | None) -> str | None:
 
 def outcome_counts(table: dict[str, np.ndarray]) -> dict[str, int]:
     """How a sweep table's designs came out: ``balanced`` on both cycles, ``not_evaluated``
-    (no MPG and no error: a valid-only or static sweep skipped ECMS) and the failures by
-    :func:`failure_kind`."""
+    (no MPG and no error: a valid-only or static sweep skipped ECMS), ``cannot_follow``
+    (ECMS skipped because no controller could follow a trace: the evaluator's
+    ``screen_trace``) and the failures by :func:`failure_kind`."""
     ok = balanced(table)
     counts = {"balanced": int(ok.sum()), "not_evaluated": 0}
-    for error in table["error"][~ok]:
-        key = failure_kind(error) or "not_evaluated"
+    floor = table.get("speed_error_floor_mps")
+    for i in np.flatnonzero(~ok):
+        key = failure_kind(table["error"][i])
+        if key is None:
+            screened = floor is not None and "trace_following" in table["violations"][i]
+            key = "cannot_follow" if screened and np.isfinite(floor[i]) else "not_evaluated"
         counts[key] = counts.get(key, 0) + 1
     return counts
 

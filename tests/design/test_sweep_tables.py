@@ -144,7 +144,7 @@ def test_a_store_written_before_the_speed_error_resumes_with_nulls(tmp_path):
     assert np.all(np.isnan(err[:2]))  # written before the field: null
     np.testing.assert_array_equal(err[2:], ref["max_speed_error_mps"][2:])
     header = export_csv(db, tmp_path / "old.csv").read_text().splitlines()[0]
-    assert header.endswith(",error,max_speed_error_mps")
+    assert header.endswith(",error,max_speed_error_mps,speed_error_floor_mps")  # as a new store
 
 
 def test_a_shipped_table_without_the_speed_error_reads_it_as_null():
