@@ -24,7 +24,7 @@ def _floats(text: str, n: int | None = None, name: str = "value") -> list[float]
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from hevgym.design.evaluator import evaluate_design
+    from hevgym.design.evaluator import MAX_SPEED_ERROR_MPS, evaluate_design
     from hevgym.design.space import NAMES
 
     x = np.array(_floats(args.x, len(NAMES), "x"))
@@ -52,6 +52,11 @@ def _evaluate(args: argparse.Namespace) -> int:
         v = result.get(key)
         print(f"{key:>14}: {'-' if v is None else f'{v:.3f}'}")
     print(f"{'violations':>14}: {', '.join(result['violations']) or 'none'}")
+    floor = result.get("speed_error_floor_mps")
+    if floor is not None:  # --screen-trace: the bound stops once it passes the tolerance
+        beyond = floor > MAX_SPEED_ERROR_MPS
+        past = " (at least: the bound stops past the tolerance)" if beyond else ""
+        print(f"{'error floor':>14}: {floor:.3f} m/s{past}")
     if result.get("error"):
         print(f"{'error':>14}: {result['error']}")
     write_json(args.json, result)

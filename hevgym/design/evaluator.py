@@ -125,7 +125,8 @@ def evaluate_design(
         ``mpg_combined``, ``j_c``, ``equivalence_udds``, ``equivalence_hwfet``,
         ``max_speed_error_mps`` (the largest speed error behind either trace [m/s]; these
         three where ECMS balances both cycles), ``speed_error_floor_mps`` (with
-        ``screen_trace``: the least largest speed error any controller could have [m/s]),
+        ``screen_trace``: the least largest speed error any controller could have [m/s];
+        past ``MAX_SPEED_ERROR_MPS`` the bound stops, so there it is a lower bound of that),
         ``wall_s``, ``error`` (None unless ECMS could not balance a cycle).
     """
     if screen_trace and architecture != "eecvt":

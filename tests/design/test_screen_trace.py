@@ -85,3 +85,14 @@ def test_a_screened_sweep_stores_the_floor_and_counts_the_designs_that_cannot_fo
     capsys.readouterr()
     assert main(argv[:-3]) != 0
     assert "screen_trace=True in the store, None asked for" in capsys.readouterr().err
+
+
+def test_design_evaluate_reports_the_screen(tmp_path, capsys):
+    out = tmp_path / "e.json"
+    arg = ",".join(f"{v:.17g}" for v in TRAILING)
+    assert main(["design", "evaluate", "--x", arg, "--screen-trace", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["screen_trace"] is True and result["mpg_combined"] is None
+    assert result["violations"] == ["trace_following"]
+    assert result["speed_error_floor_mps"] > MAX_SPEED_ERROR_MPS
+    assert "(at least: the bound stops past the tolerance)" in capsys.readouterr().out
