@@ -79,6 +79,11 @@ def _unmet(v0, v1, grade, soc, on, w, t):
     return PT.unmet_torque(PT.demand(v0, v1, 1.0, grade), soc, on, w, t, np.asarray(1.0))
 
 
+def _reached(v0, v1, grade, on, w, t, p_dis, p_chg):
+    d = PT.demand(v0, v1, 1.0, grade)
+    return PT.speed_reached(d, on, w, t, np.asarray(1.0), p_dis, p_chg)
+
+
 CASES = {
     "road.road_load": (lambda m, v, g, dr: road.road_load(SEDAN.body, m, v, g, dr),
                        [np.full(N, SEDAN.mass_kg), SPEED, GRADE, _u(0.0, 0.5)]),
@@ -134,6 +139,8 @@ CASES = {
         [V0, GRADE, _u(0, 400)]),
     "EECVT.apply_shortfall": (_shortfall_leaves, [V0, V1, _u(0, 300)]),
     "EECVT.unmet_torque": (_unmet, [V0, V1, GRADE, STEP_SOC, ON, STEP_W, STEP_T]),
+    "EECVT.speed_reached": (_reached, [V0, V1, GRADE, ON, STEP_W, STEP_T, _u(0, 6e4),
+                                       _u(0, 4e4)]),
     "EECVT.step[van-ch5]": (_step(PT_VAN), [V0, V1, GRADE, STEP_SOC, ON,
                                              np.where(ON, 260.0, 0.0), STEP_T * 3]),
 }  # fmt: skip
