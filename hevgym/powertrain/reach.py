@@ -153,7 +153,10 @@ def fastest_speeds(
     waves = 0
     while steps.size:
         waves += 1
-        reached = fastest(steps, everyone)
+        # Each speed is kept at its lowest bound so far: one found from an earlier, faster
+        # start still bounds the step from a slower one (monotonicity), so the speeds
+        # only fall from pass to pass.
+        reached = np.minimum(fastest(steps, everyone), speed[steps + 1])
         lowered = steps[reached < speed[steps + 1]]
         speed[steps + 1] = reached
         error = float(np.max(trace - speed))
