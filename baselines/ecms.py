@@ -352,29 +352,29 @@ class _Candidates:
         self.is_canon = self.canon == np.arange(acts.size)
         self.duplicates = np.flatnonzero(~self.is_canon)
         on_u, w_u, t_u = self.on[self.distinct], self.w[self.distinct], self.t[self.distinct]
-        n, c = tr.v.size - 1, acts.size
-        self.fuel = np.empty((n, c))
-        self.p_bus = np.empty((n, c))
-        self.speed = np.empty((n, c))
-        self.err = np.empty((n, c))
-        self.infeas = np.empty((n, c))
-        self.limited = np.empty((n, c), dtype=bool)
-        self.boundable = np.empty((n, c), dtype=bool)
-        self.short = np.empty((n, c), dtype=bool)
-        w_e = np.empty((n, c))
+        # Likewise steps with the same demand (a quarter of UDDS's: the stops, speeds held
+        # over several seconds) step alike: each distinct demand is stepped once.
+        rows, row_of = _distinct_rows(tr.demand)
+        n, c = rows.size, acts.size
+        fuel, p_bus, speed, err, infeas, w_e = (np.empty((n, c)) for _ in range(6))
+        limited, boundable, short = (np.empty((n, c), dtype=bool) for _ in range(3))
         chunk = max(1, _CHUNK_ELEMENTS // c)
         for lo in range(0, n, chunk):
             sl = slice(lo, min(n, lo + chunk))
-            d = expand_demand(demand_at(tr.demand, sl))
+            d = expand_demand(demand_at(tr.demand, rows[sl]))
             r = pt.step(d, soc_ref, on_u, w_u, t_u, tr.dt)
-            self.fuel[sl], self.p_bus[sl] = r.fuel_g[:, inverse], r.battery_power_w[:, inverse]
-            self.speed[sl], self.err[sl] = r.speed_mps[:, inverse], r.speed_error_mps[:, inverse]
-            self.infeas[sl] = infeasibility_g(r)[:, inverse]
+            fuel[sl], p_bus[sl] = r.fuel_g[:, inverse], r.battery_power_w[:, inverse]
+            speed[sl], err[sl] = r.speed_mps[:, inverse], r.speed_error_mps[:, inverse]
+            infeas[sl] = infeasibility_g(r)[:, inverse]
             flags = r.flags[:, inverse]
-            self.limited[sl] = (flags & _SOC_LIMITED) != 0
-            self.boundable[sl] = (flags & (SHORTFALL | BATTERY_DISCHARGE_LIMIT)) == 0
-            self.short[sl] = (flags & SHORTFALL) != 0
+            limited[sl] = (flags & _SOC_LIMITED) != 0
+            boundable[sl] = (flags & (SHORTFALL | BATTERY_DISCHARGE_LIMIT)) == 0
+            short[sl] = (flags & SHORTFALL) != 0
             w_e[sl] = r.engine_speed_rad_s[:, inverse]
+        self.fuel, self.p_bus, self.speed, self.err, self.infeas, w_e = (
+            x[row_of] for x in (fuel, p_bus, speed, err, infeas, w_e)
+        )
+        self.limited, self.boundable, self.short = (x[row_of] for x in (limited, boundable, short))
         # Lower bound of a limited candidate's fuel (see _rows): the Willans line at the
         # indicated efficiency of zero load, the highest at each speed (Eq. 4.12).
         eng = pt.vehicle.engine
@@ -640,6 +640,20 @@ def _distinct_commands(on: np.ndarray, w: np.ndarray, t: np.ndarray):
     canon = first[which.reshape(-1)]  # first occurrence of each candidate's command
     distinct = np.sort(first)
     return canon, distinct, np.searchsorted(distinct, canon)
+
+
+def _distinct_rows(demand: Demand) -> tuple[np.ndarray, np.ndarray]:
+    """Steps of a per-step demand by their demand: ``(rows, row_of)``.
+
+    ``rows`` are the first steps of each distinct demand (every field equal bit for bit),
+    ascending; step ``k``'s demand is that of step ``rows[row_of[k]]``.
+    """
+    keys = np.stack([np.ascontiguousarray(f, dtype=float).view(np.int64) for f in demand], 1)
+    _, first, which = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return first[order], rank[which.reshape(-1)]
 
 
 def _relaxation(pt, tr: _Trace, s, penalty, acts, soc0, guess, vguess, max_sweeps, cands=None):
