@@ -779,6 +779,13 @@ def _reusable(powertrain, reuse_steps: bool) -> bool:
 
 def _run_relaxation(powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, cands):
     """The relaxation run of :func:`run_ecms`, with the sequential fallback."""
+    if cands is not None and soc_guess is not None and _leaves_window(powertrain, soc_guess):
+        # A guess outside the SOC window (a one-sweep estimate does not know the window)
+        # marks runs pinned at a window limit: sweeps carry the pinning forward a stretch
+        # at a time and did not settle in MAX_RELAXATION_SWEEPS_REUSED (2 of 794 exact
+        # runs of the valid designs of a 960-design sweep; no run whose guess stayed
+        # inside failed to settle), so these run stepwise at once, as they would after.
+        return cands.sequential(s, penalty, soc0)
     sweeps = MAX_RELAXATION_SWEEPS if cands is None else MAX_RELAXATION_SWEEPS_REUSED
     run, done = _relaxation(
         powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_guess, sweeps, cands
@@ -798,6 +805,13 @@ def _run_relaxation(powertrain, tr, s, penalty, acts, soc0, soc_guess, speed_gue
         seq.actions, seq.soc, seq.fuel_g, seq.speed_error_mps, seq.speed_mps
     )  # fmt: skip
     return EcmsRun(s, act, soc, fuel, err, run.sweeps, speed)
+
+
+def _leaves_window(powertrain, soc_guess) -> bool:
+    """Whether every factor's SOC guess leaves the battery's SOC window somewhere."""
+    bat = powertrain.vehicle.battery
+    g = np.asarray(soc_guess, dtype=float)
+    return bool(np.all(np.any((g > bat.soc_max) | (g < bat.soc_min), axis=0)))
 
 
 class TuningError(ConvergenceError):
