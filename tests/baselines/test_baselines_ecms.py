@@ -443,3 +443,20 @@ def test_bad_inputs_are_refused_by_name(pt, cycle_part):
             tune_equivalence(pt, sl, tol=tol)
     with pytest.raises(ConfigError, match="soc_initial=nan"):
         tune_equivalence(pt, sl, soc_initial=float("nan"))
+
+
+def test_an_exact_run_whose_guess_leaves_the_soc_window_is_the_stepwise_run():
+    """Such a run skips the relaxation sweeps (they settle slowly where the SOC is pinned at
+    the window) and is the sequential run itself; a guess inside the window relaxes."""
+    pt = EECVT(preset("midsize-ch4"))
+    cyc = cycles.load("udds")
+    guess = np.full((cyc.n_steps + 1, 1), 0.6)
+    guess[500:] = pt.vehicle.battery.soc_max + 0.01
+    stepwise = run_ecms(pt, cyc, 2.7, method="sequential")
+    outside = run_ecms(pt, cyc, 2.7, soc_guess=guess)
+    assert outside.sweeps == 0
+    np.testing.assert_array_equal(outside.actions, stepwise.actions)
+    np.testing.assert_array_equal(outside.soc, stepwise.soc)
+    inside = run_ecms(pt, cyc, 2.7, soc_guess=np.minimum(guess, 0.7))
+    assert inside.sweeps > 0
+    np.testing.assert_array_equal(inside.actions, stepwise.actions)
