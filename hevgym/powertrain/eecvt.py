@@ -700,9 +700,10 @@ class EECVT:
         :meth:`step` resolves the same limits inside the window its SOC gives
         (:meth:`battery_window`); here the window is the caller's, so it serves bounds over
         every SOC (:mod:`hevgym.powertrain.reach`). The trace's end speed where the demand
-        is within reach, else the shortfall resolution's speed. A vehicle's ripple loss
-        (which narrows the window in :meth:`step`) is not booked. The other arguments are
-        those of :meth:`step`.
+        is within reach, else the shortfall resolution's speed. A vehicle's ripple loss is
+        not booked (in :meth:`step` it narrows the window's discharge side and widens its
+        charge side, so a step of such a vehicle can end faster than this speed). The other
+        arguments are those of :meth:`step`.
         """
         on = np.asarray(engine_on, dtype=bool)
         w_cmd = np.asarray(engine_speed_rad_s, dtype=float)

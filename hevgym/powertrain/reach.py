@@ -8,7 +8,10 @@ fastest end speed any of the candidate engine commands reaches from the fastest 
 step before allowed, inside the widest battery window any SOC gives
 (:func:`widest_window`). Every controller that picks its commands among those candidates
 and keeps its SOC inside ``[soc_min, soc_max]`` drives no faster at any step, so its
-largest speed error behind the trace is at least :attr:`FastestSpeeds.max_error_mps`.
+largest speed error behind the trace is at least :attr:`FastestSpeeds.max_error_mps`. A
+vehicle that books the ripple's cancellation loss is refused: that loss widens the charge
+side of the window its step resolves B's torque in (:meth:`EECVT.step`), and where the
+charge limit derates the engine such a step ends faster than any in the widest window.
 
 The induction relies on two properties of the fastest end speed within reach of a step
 (the speed :meth:`EECVT.step` reaches, :meth:`EECVT.speed_reached` with a given window),
@@ -122,6 +125,14 @@ def fastest_speeds(
         raise ConfigError(
             f"fastest_speeds needs an EECVT powertrain (its speed_reached), got "
             f"{type(powertrain).__name__}"
+        )
+    if powertrain.vehicle.ripple_cancellation_loss:
+        # The ripple's mean loss widens the charge side of the window B's torque is resolved
+        # in (EECVT.step), so such a vehicle can end a step faster than speed_reached allows.
+        raise ConfigError(
+            "fastest_speeds bounds a vehicle without ripple_cancellation_loss only (the "
+            "ripple's loss widens the charge side of its step's window), got "
+            "ripple_cancellation_loss=True"
         )
     acts = np.asarray(actions, dtype=float).ravel()
     if acts.size == 0 or not np.all(np.isfinite(acts)) or np.any(np.abs(acts) > 1.0):

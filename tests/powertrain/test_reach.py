@@ -164,3 +164,34 @@ def test_bad_input_is_refused():
     for stop in (-0.1, np.nan):
         with pytest.raises(ConfigError, match="stop_above must be"):
             fastest_speeds(pt, cyc, [1.0], stop_above=stop)
+
+
+# A corner of Table 4.6 (large engine-side machine A, small pack) whose charge limit derates
+# the engine in traction shortfalls even in the widest window.
+CHARGE_LIMITED = np.array([100.0, 150.0, 100.0, 150.0, 1.75, 100.0, 30.0])
+
+
+def test_a_vehicle_that_books_the_ripple_loss_can_beat_the_widest_window():
+    """Why fastest_speeds refuses such a vehicle: its step's window is wider on the charge
+    side (the ripple's mean loss is drawn from what B's charging would put into the pack),
+    so at the SOC of the pack's largest charge power a launch ends faster, with the best
+    of ECMS's commands, than any command can in the widest window."""
+    vehicle = vehicle_for_design(CHARGE_LIMITED)
+    pt = EECVT(vehicle)
+    rippled = EECVT(vehicle.replace(ripple_cancellation_loss=True))
+    acts = np.unique(np.concatenate([np.linspace(-1, 1, n) for n in (41, 81)]))
+    on, w, t = pt.engine_command(acts)
+    p_dis, p_chg = widest_window(vehicle.battery)
+    v0, v1 = 0.5351305151056087, 1.6319276960226101
+    d = pt.demand(v0, v1, 1.0)
+    bound = pt.speed_reached(d, on, w, t, 1.0, p_dis, p_chg).max() + _resolution_slack(
+        np.array(v0), np.array(v1), 1.0
+    )
+    assert rippled.step(d, 0.823, on, w, t, 1.0).speed_mps.max() > bound + 1e-3
+    assert pt.step(d, 0.823, on, w, t, 1.0).speed_mps.max() <= bound
+
+
+def test_fastest_speeds_refuses_a_vehicle_that_books_the_ripple_loss():
+    vehicle = vehicle_for_design(CHARGE_LIMITED).replace(ripple_cancellation_loss=True)
+    with pytest.raises(ConfigError, match="ripple_cancellation_loss=True"):
+        fastest_speeds(EECVT(vehicle), _hard_launch(), [1.0])
