@@ -79,17 +79,64 @@ def widest_window(battery: battery_model.BatteryParams) -> tuple[float, float]:
     """The largest discharge and charge terminal powers over ``[soc_min, soc_max]`` [W].
 
     Each is the battery-management limit (:func:`hevgym.physics.battery.power_limits_w`)
-    at its own most favourable SOC (discharge near the top of the window, charge lower),
-    so the pair is at least as wide as the window at any SOC. Taken on a fine SOC grid
-    with the table knots, widened by a relative 1e-6.
+    at its own most favourable SOC (discharge near the top of the window, charge where the
+    cell's voltage limit takes over from its current limit), so the pair is at least as
+    wide as the window at any SOC. Taken at the table knots, at the SOCs where a limit
+    changes branch or ``V^2/4R`` peaks (:func:`_branch_socs`; between them each branch is
+    linear or monotone in SOC, so the largest value is at one of them) and on a fine SOC
+    grid, widened by a relative 1e-6 for round-off.
     """
     soc_t = np.asarray(battery.soc_breakpoints, dtype=float)
     lo, hi = battery.soc_min, battery.soc_max
-    knots = soc_t[(soc_t > lo) & (soc_t < hi)]
-    soc = np.union1d(np.linspace(lo, hi, _WINDOW_SAMPLES), knots)
+    inner = np.concatenate([soc_t, _branch_socs(battery)])
+    inner = inner[(inner > lo) & (inner < hi)]
+    # Each side of a branch change too: the root is exact only to round-off.
+    inner = np.concatenate([inner, np.nextafter(inner, 0.0), np.nextafter(inner, 1.0)])
+    soc = np.union1d(np.linspace(lo, hi, _WINDOW_SAMPLES), np.clip(inner, lo, hi))
     p_dis, p_chg = battery_model.power_limits_w(battery, soc)
     scale = 1.0 + _WINDOW_MARGIN
     return float(np.max(p_dis)) * scale, float(np.max(p_chg)) * scale
+
+
+def _branch_socs(battery: battery_model.BatteryParams) -> np.ndarray:
+    """SOCs inside the table segments where a battery-management limit changes branch.
+
+    On a segment the pack's OCV and resistances are linear in SOC (``v = a + b s``), so
+    each branch of :func:`~hevgym.physics.battery.power_limits_w` is linear in SOC (the
+    current limits), a ratio of linear functions, monotone (the voltage limits), or
+    ``v^2 / 4R`` (the maximum-power point, stationary where ``2 v' R = v R'``). Returns
+    where a voltage limit meets a current limit, where the maximum-power point meets the
+    current limit or the voltage limit, and where ``v^2 / 4R`` is stationary.
+    """
+    soc_t = np.asarray(battery.soc_breakpoints, dtype=float)
+    n = battery.cells_in_series
+    v_min, v_max = n * battery.cell_min_voltage_v, n * battery.cell_max_voltage_v
+    i_d, i_c = battery.max_discharge_current_a, battery.max_charge_current_a
+    s0, s1 = soc_t[:-1], soc_t[1:]
+
+    def line(table):
+        slope = n * np.diff(np.asarray(table, dtype=float)) / np.diff(soc_t)
+        return n * np.asarray(table, dtype=float)[:-1] - slope * s0, slope
+
+    (av, bv), (ad, bd), (ac, bc) = (
+        line(t)
+        for t in (
+            battery.cell_ocv_v,
+            battery.cell_discharge_resistance_ohm,
+            battery.cell_charge_resistance_ohm,
+        )
+    )
+    with np.errstate(divide="ignore", invalid="ignore"):
+        roots = (
+            (v_max - av - i_c * ac) / (bv + i_c * bc),  # charge: (v_max - v)/R = I_c
+            (v_min + i_d * ad - av) / (bv - i_d * bd),  # discharge: (v - v_min)/R = I_d
+            (2.0 * i_d * ad - av) / (bv - 2.0 * i_d * bd),  # v/2R = I_d
+            (2.0 * v_min - av) / bv,  # (v - v_min)/R = v/2R
+            (av * bd - 2.0 * bv * ad) / (bv * bd),  # d(v^2/R)/ds = 0
+        )
+    inside = [np.where((r >= s0) & (r <= s1), r, np.nan) for r in roots]
+    socs = np.concatenate(inside)
+    return socs[np.isfinite(socs)]
 
 
 def fastest_speeds(

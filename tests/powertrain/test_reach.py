@@ -97,6 +97,17 @@ def test_widest_window_is_at_least_the_window_at_every_soc():
         soc = np.linspace(bp.soc_min, bp.soc_max, 7919)
         dis, chg = battery_model.power_limits_w(bp, soc)
         assert np.all(dis <= p_dis) and np.all(chg <= p_chg)
+
+
+def test_widest_window_holds_the_peak_between_soc_samples():
+    """The charge limit peaks where the cell's voltage limit takes over from its current
+    limit, between the knots of the pack's tables (a kink): a grid of SOCs misses the peak
+    unless it holds that SOC. Checked against two million SOCs over the window."""
+    for x in latin_hypercube(3, 9):
+        bp = vehicle_for_design(x).battery
+        p_dis, p_chg = widest_window(bp)
+        dis, chg = battery_model.power_limits_w(bp, np.linspace(bp.soc_min, bp.soc_max, 2_000_001))
+        assert dis.max() <= p_dis and chg.max() <= p_chg
         assert p_dis <= dis.max() * (1 + 2e-6) and p_chg <= chg.max() * (1 + 2e-6)
 
 
