@@ -18,14 +18,17 @@ The induction relies on two properties of the fastest end speed within reach of 
 both tested on random steps over the design space in ``tests/powertrain/test_reach.py``: a
 wider battery window never lowers it, and a step started slower never ends faster (the
 demand to reach an end speed rises as the start speed falls far faster than the machines'
-limits move with the mean speed). The step finds that speed by bisection, to within
+limits move with the mean speed). The second is checked for steps of up to 1 s; on longer
+steps up steep grades it fails at launch (B's constant-power torque at the step's lower
+mean speed favours a start from standstill), so :func:`fastest_speeds` refuses them. The
+step finds that speed by bisection, to within
 :data:`~hevgym.powertrain.eecvt.SHORTFALL_SPEED_RESOLUTION` of the gap it bisects, so the
 bound adds that much (:func:`_resolution_slack`) wherever it trails the trace. Then, if a
 controller's speed at step k is at most the bound's, its speed at k + 1 is at most the
 fastest speed within reach from the bound's speed with its own command in the widest
 window, which is at most the fastest candidate's plus the slack: the bound's next speed.
-The slack is about 1e-4 m/s a step, so a floor can sit that much per step of a stretch
-behind the trace below the true one.
+The slack is 1.5e-4 m/s a 1-s step plus 1.5e-5 for each m/s the trace gains over it, so a
+floor can sit that much per step of a stretch behind the trace below the true one.
 """
 
 from __future__ import annotations
@@ -46,6 +49,11 @@ _BISECTION_DECEL_MPS2 = 10.0
 # SOC samples over the window for its widest limits (the pack's tables are piecewise
 # linear in SOC, the limits smooth between knots; the margin covers the samples' spacing).
 _WINDOW_SAMPLES = 2001
+# Longest step the start-speed monotonicity is checked for (tests/powertrain/test_reach.py);
+# on 1.5-2 s steps up grades of 12 % and more it fails at launch (by up to 0.02 m/s with
+# the best command), B's constant-power torque at the step's mean speed favouring a start
+# from standstill [s].
+_MAX_DT_S = 1.0
 _WINDOW_MARGIN = 1e-6
 
 
@@ -180,6 +188,12 @@ def fastest_speeds(
             "fastest_speeds bounds a vehicle without ripple_cancellation_loss only (the "
             "ripple's loss widens the charge side of its step's window), got "
             "ripple_cancellation_loss=True"
+        )
+    if cycle.dt_s > _MAX_DT_S:
+        raise ConfigError(
+            f"fastest_speeds needs a cycle of steps of at most 1 s (on longer steps up steep "
+            f"grades a launch from standstill can end faster than one from a higher start, "
+            f"which the bound rests on), got dt_s={cycle.dt_s!r}; resample it first"
         )
     acts = np.asarray(actions, dtype=float).ravel()
     if acts.size == 0 or not np.all(np.isfinite(acts)) or np.any(np.abs(acts) > 1.0):

@@ -206,3 +206,29 @@ def test_fastest_speeds_refuses_a_vehicle_that_books_the_ripple_loss():
     vehicle = vehicle_for_design(CHARGE_LIMITED).replace(ripple_cancellation_loss=True)
     with pytest.raises(ConfigError, match="ripple_cancellation_loss=True"):
         fastest_speeds(EECVT(vehicle), _hard_launch(), [1.0])
+
+
+def test_on_longer_steps_a_launch_from_standstill_can_end_faster():
+    """Why fastest_speeds takes steps of at most 1 s: on a 2 s step up a 16 % grade, B
+    held at its constant-power envelope at the step's mean speed gives a start from
+    standstill more torque than a start at 0.56 m/s, so with ECMS's best command it ends
+    faster than any command does from the faster start (the start-speed monotonicity of
+    the bound's induction fails)."""
+    pt = EECVT(vehicle_for_design([20.0, 150.0, 20.0, 400.0, 5.25, 400.0, 30.0]))
+    acts = np.unique(np.concatenate([np.linspace(-1, 1, n) for n in (41, 81)]))
+    on, w, t = pt.engine_command(acts)
+    p_dis, p_chg = widest_window(pt.vehicle.battery)
+    v_fast, v1, dt, grade = 0.5553866284752118, 8.312234069619661, 2.0, 0.16
+    d_fast = pt.demand(v_fast, v1, dt, grade)
+    bound = pt.speed_reached(d_fast, on, w, t, dt, p_dis, p_chg).max()
+    bound += _resolution_slack(np.array(v_fast), np.array(v1), dt)
+    from_rest = pt.step(pt.demand(0.0, v1, dt, grade), 0.4483, on, w, t, dt).speed_mps.max()
+    assert from_rest > bound + 0.01
+
+
+def test_fastest_speeds_refuses_steps_longer_than_a_second():
+    pt = EECVT(preset("midsize-ch4"))
+    slow = cycles.load("udds").resample(2.0)
+    with pytest.raises(ConfigError, match=r"steps of at most 1 s.*got dt_s=2"):
+        fastest_speeds(pt, slow, [1.0])
+    assert fastest_speeds(pt, cycles.load("udds").resample(0.5), [1.0]).complete
