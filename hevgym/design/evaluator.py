@@ -125,8 +125,10 @@ def evaluate_design(
         ``mpg_combined``, ``j_c``, ``equivalence_udds``, ``equivalence_hwfet``,
         ``max_speed_error_mps`` (the largest speed error behind either trace [m/s]; these
         three where ECMS balances both cycles), ``speed_error_floor_mps`` (with
-        ``screen_trace``: the least largest speed error any controller could have [m/s];
-        past ``MAX_SPEED_ERROR_MPS`` the bound stops, so there it is a lower bound of that),
+        ``screen_trace``: a lower bound on the largest speed error behind either trace of
+        any controller choosing among ECMS's candidates [m/s], :func:`trace_error_floor`;
+        past ``MAX_SPEED_ERROR_MPS`` the bound stops early, so there it is at most the
+        complete bound's value),
         ``wall_s``, ``error`` (None unless ECMS could not balance a cycle).
     """
     if screen_trace and architecture != "eecvt":
@@ -176,13 +178,16 @@ def evaluate_design(
 
 
 def trace_error_floor(vehicle, cycles, stop_above: float | None = MAX_SPEED_ERROR_MPS) -> float:
-    """The least largest speed error behind ``cycles`` any controller could have [m/s].
+    """A lower bound on the largest speed error behind ``cycles`` of any controller [m/s].
+
+    Any controller that picks among ECMS's candidate commands and keeps its SOC inside
+    ``[soc_min, soc_max]``: its largest error behind some cycle is at least this floor.
 
     The EECVT of ``vehicle`` follows each cycle as fast as any command of ECMS's candidate
     grids (:data:`CANDIDATE_LEVELS`, both of them) allows inside the widest battery window
     over the SOC range (:func:`hevgym.powertrain.reach.fastest_speeds`). It stops at the
     first cycle whose floor passes ``stop_above`` (None: every cycle in full), so a floor
-    above ``stop_above`` is a lower bound of the true floor, which is all the verdict needs.
+    above ``stop_above`` is at most the complete run's floor, which is all the verdict needs.
     """
     from hevgym.powertrain.eecvt import EECVT
     from hevgym.powertrain.reach import fastest_speeds

@@ -48,7 +48,7 @@ RESULT_FIELDS = (
 )
 # Result fields added since the first stores; a store, CSV or Parquet file without them reads
 # as nulls: the largest speed error behind either trace [m/s], for the trace-following check,
-# and the least one any controller could have (the evaluator's ``screen_trace``) [m/s].
+# and a lower bound on it for any controller (the evaluator's ``screen_trace``) [m/s].
 OPTIONAL_FIELDS = ("max_speed_error_mps", "speed_error_floor_mps")
 # The result fields stored as numbers (null where a design has none).
 _NUMERIC = ("mpg_udds", "mpg_hwfet", "mpg_combined", "j_c", "wall_s")

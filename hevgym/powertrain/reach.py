@@ -63,8 +63,9 @@ class FastestSpeeds(NamedTuple):
     Attributes
     ----------
     speed_mps : (n_steps + 1,)
-        The fastest speed at each point of the trace any controller reaches [m/s]; below
-        the trace only where no candidate follows it. Where the run stopped early
+        An upper bound on any controller's speed at each point of the trace (the fastest
+        the candidates reach in the widest window, plus the bisection's slack) [m/s];
+        below the trace only where no candidate follows it. Where the run stopped early
         (``stop_above``) the steps it did not finish are still upper bounds, not the
         fastest speeds.
     max_error_mps : float
