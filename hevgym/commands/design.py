@@ -105,6 +105,8 @@ def _sweep_settings(args: argparse.Namespace) -> dict[str, object]:
     """What a sweep's evaluator does, recorded in its store (see ``run_sweep``): which
     evaluator, and for ECMS the keywords :func:`evaluate_design` takes."""
     if args.static:
+        if args.screen_trace:  # the screen only saves ECMS runs, which --static has none of
+            raise ConfigError("--screen-trace screens designs before ECMS; --static runs none")
         return {"evaluator": "static"}
     if args.screen_trace and args.architecture != "eecvt":
         raise ConfigError(f"--screen-trace needs --architecture eecvt, got {args.architecture!r}")

@@ -58,6 +58,12 @@ def test_the_screen_needs_the_eecvt(tmp_path, capsys):
     assert main([*argv, "--screen-trace"]) != 0
     assert "--screen-trace needs --architecture eecvt, got 'bp1'" in capsys.readouterr().err
     assert not db.exists()  # refused before a store was started
+    static = ["design", "sweep", "--n", "2", "--db", str(db), "--static", "--screen-trace"]
+    assert main(static) != 0
+    assert "--screen-trace screens designs before ECMS; --static runs none" in (
+        capsys.readouterr().err
+    )
+    assert not db.exists()
 
 
 def test_a_screened_sweep_stores_the_floor_and_counts_the_designs_that_cannot_follow(
