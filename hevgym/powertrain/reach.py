@@ -46,15 +46,15 @@ from hevgym.powertrain.eecvt import SHORTFALL_SPEED_RESOLUTION
 # this deceleration times the step (coasting up a 50 % grade, with the air's and the tyres'
 # drag at motorway speed, decelerates by less than 6 m/s^2) [m/s^2].
 _BISECTION_DECEL_MPS2 = 10.0
-# SOC samples over the window for its widest limits (the pack's tables are piecewise
-# linear in SOC, the limits smooth between knots; the margin covers the samples' spacing).
+# SOC samples over the window besides the knots and branch changes that hold the limits'
+# peaks (widest_window), and the relative margin for the round-off of those roots.
 _WINDOW_SAMPLES = 2001
+_WINDOW_MARGIN = 1e-6
 # Longest step the start-speed monotonicity is checked for (tests/powertrain/test_reach.py);
 # on 1.5-2 s steps up grades of 12 % and more it fails at launch (by up to 0.02 m/s with
 # the best command), B's constant-power torque at the step's mean speed favouring a start
 # from standstill [s].
 _MAX_DT_S = 1.0
-_WINDOW_MARGIN = 1e-6
 
 
 class FastestSpeeds(NamedTuple):
