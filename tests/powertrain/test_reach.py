@@ -97,6 +97,17 @@ def test_widest_window_is_at_least_the_window_at_every_soc():
         soc = np.linspace(bp.soc_min, bp.soc_max, 7919)
         dis, chg = battery_model.power_limits_w(bp, soc)
         assert np.all(dis <= p_dis) and np.all(chg <= p_chg)
+
+
+def test_widest_window_holds_the_peak_between_soc_samples():
+    """The charge limit peaks where the cell's voltage limit takes over from its current
+    limit, between the knots of the pack's tables (a kink): a grid of SOCs misses the peak
+    unless it holds that SOC. Checked against two million SOCs over the window."""
+    for x in latin_hypercube(3, 9):
+        bp = vehicle_for_design(x).battery
+        p_dis, p_chg = widest_window(bp)
+        dis, chg = battery_model.power_limits_w(bp, np.linspace(bp.soc_min, bp.soc_max, 2_000_001))
+        assert dis.max() <= p_dis and chg.max() <= p_chg
         assert p_dis <= dis.max() * (1 + 2e-6) and p_chg <= chg.max() * (1 + 2e-6)
 
 
@@ -164,3 +175,60 @@ def test_bad_input_is_refused():
     for stop in (-0.1, np.nan):
         with pytest.raises(ConfigError, match="stop_above must be"):
             fastest_speeds(pt, cyc, [1.0], stop_above=stop)
+
+
+# A corner of Table 4.6 (large engine-side machine A, small pack) whose charge limit derates
+# the engine in traction shortfalls even in the widest window.
+CHARGE_LIMITED = np.array([100.0, 150.0, 100.0, 150.0, 1.75, 100.0, 30.0])
+
+
+def test_a_vehicle_that_books_the_ripple_loss_can_beat_the_widest_window():
+    """Why fastest_speeds refuses such a vehicle: its step's window is wider on the charge
+    side (the ripple's mean loss is drawn from what B's charging would put into the pack),
+    so at the SOC of the pack's largest charge power a launch ends faster, with the best
+    of ECMS's commands, than any command can in the widest window."""
+    vehicle = vehicle_for_design(CHARGE_LIMITED)
+    pt = EECVT(vehicle)
+    rippled = EECVT(vehicle.replace(ripple_cancellation_loss=True))
+    acts = np.unique(np.concatenate([np.linspace(-1, 1, n) for n in (41, 81)]))
+    on, w, t = pt.engine_command(acts)
+    p_dis, p_chg = widest_window(vehicle.battery)
+    v0, v1 = 0.5351305151056087, 1.6319276960226101
+    d = pt.demand(v0, v1, 1.0)
+    bound = pt.speed_reached(d, on, w, t, 1.0, p_dis, p_chg).max() + _resolution_slack(
+        np.array(v0), np.array(v1), 1.0
+    )
+    assert rippled.step(d, 0.823, on, w, t, 1.0).speed_mps.max() > bound + 1e-3
+    assert pt.step(d, 0.823, on, w, t, 1.0).speed_mps.max() <= bound
+
+
+def test_fastest_speeds_refuses_a_vehicle_that_books_the_ripple_loss():
+    vehicle = vehicle_for_design(CHARGE_LIMITED).replace(ripple_cancellation_loss=True)
+    with pytest.raises(ConfigError, match="ripple_cancellation_loss=True"):
+        fastest_speeds(EECVT(vehicle), _hard_launch(), [1.0])
+
+
+def test_on_longer_steps_a_launch_from_standstill_can_end_faster():
+    """Why fastest_speeds takes steps of at most 1 s: on a 2 s step up a 16 % grade, B
+    held at its constant-power envelope at the step's mean speed gives a start from
+    standstill more torque than a start at 0.56 m/s, so with ECMS's best command it ends
+    faster than any command does from the faster start (the start-speed monotonicity of
+    the bound's induction fails)."""
+    pt = EECVT(vehicle_for_design([20.0, 150.0, 20.0, 400.0, 5.25, 400.0, 30.0]))
+    acts = np.unique(np.concatenate([np.linspace(-1, 1, n) for n in (41, 81)]))
+    on, w, t = pt.engine_command(acts)
+    p_dis, p_chg = widest_window(pt.vehicle.battery)
+    v_fast, v1, dt, grade = 0.5553866284752118, 8.312234069619661, 2.0, 0.16
+    d_fast = pt.demand(v_fast, v1, dt, grade)
+    bound = pt.speed_reached(d_fast, on, w, t, dt, p_dis, p_chg).max()
+    bound += _resolution_slack(np.array(v_fast), np.array(v1), dt)
+    from_rest = pt.step(pt.demand(0.0, v1, dt, grade), 0.4483, on, w, t, dt).speed_mps.max()
+    assert from_rest > bound + 0.01
+
+
+def test_fastest_speeds_refuses_steps_longer_than_a_second():
+    pt = EECVT(preset("midsize-ch4"))
+    slow = cycles.load("udds").resample(2.0)
+    with pytest.raises(ConfigError, match=r"steps of at most 1 s.*got dt_s=2"):
+        fastest_speeds(pt, slow, [1.0])
+    assert fastest_speeds(pt, cycles.load("udds").resample(0.5), [1.0]).complete
