@@ -105,8 +105,21 @@ def _sweep_settings(args: argparse.Namespace) -> dict[str, object]:
     """What a sweep's evaluator does, recorded in its store (see ``run_sweep``): which
     evaluator, and for ECMS the keywords :func:`evaluate_design` takes."""
     if args.static:
-        if args.screen_trace:  # the screen only saves ECMS runs, which --static has none of
-            raise ConfigError("--screen-trace screens designs before ECMS; --static runs none")
+        # These shape the ECMS runs, which --static has none of: refused, not ignored.
+        ecms_only = [
+            flag
+            for flag, given in (
+                ("--valid-only", args.valid_only),
+                ("--retry-settled", args.retry_settled),
+                ("--screen-trace", args.screen_trace),
+            )
+            if given
+        ]
+        if ecms_only:
+            raise ConfigError(
+                f"{', '.join(ecms_only)} shape(s) the ECMS runs; --static runs none "
+                "(constraints and J_c only)"
+            )
         return {"evaluator": "static"}
     if args.screen_trace and args.architecture != "eecvt":
         raise ConfigError(f"--screen-trace needs --architecture eecvt, got {args.architecture!r}")

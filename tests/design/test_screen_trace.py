@@ -60,9 +60,7 @@ def test_the_screen_needs_the_eecvt(tmp_path, capsys):
     assert not db.exists()  # refused before a store was started
     static = ["design", "sweep", "--n", "2", "--db", str(db), "--static", "--screen-trace"]
     assert main(static) != 0
-    assert "--screen-trace screens designs before ECMS; --static runs none" in (
-        capsys.readouterr().err
-    )
+    assert "--screen-trace shape(s) the ECMS runs; --static runs none" in (capsys.readouterr().err)
     assert not db.exists()
 
 

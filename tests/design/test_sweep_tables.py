@@ -237,3 +237,13 @@ def test_outcomes_count_every_design_once(tmp_path):
                "--db", str(tmp_path / "static.db"), "--json", str(out)])  # fmt: skip
     assert rc == 0
     assert json.loads(out.read_text())["outcomes"] == {"balanced": 0, "not_evaluated": 5}
+
+
+def test_a_static_sweep_refuses_the_options_of_ecms(tmp_path, capsys):
+    db = tmp_path / "s.db"
+    base = ["design", "sweep", "--n", "2", "--static", "--workers", "1", "--db", str(db)]
+    assert main([*base, "--valid-only", "--retry-settled"]) != 0
+    err = capsys.readouterr().err
+    assert "--valid-only, --retry-settled shape(s) the ECMS runs; --static runs none" in err
+    assert not db.exists()
+    assert main(base) == 0  # alone, --static runs
