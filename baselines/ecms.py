@@ -630,16 +630,10 @@ def _distinct_commands(on: np.ndarray, w: np.ndarray, t: np.ndarray):
     elementwise, so equal commands give equal steps: ECMS's least-cost choice (the lowest
     index among equal costs) is then always a ``distinct`` candidate.
     """
-    # Bit patterns of the three values, so that 0.0 and -0.0 stay apart.
-    keys = np.stack(
-        [np.asarray(on, dtype=np.int64)]
-        + [np.ascontiguousarray(x, dtype=float).view(np.int64) for x in (w, t)],
-        axis=1,
+    distinct, inverse = _distinct_keys(
+        np.stack([np.asarray(on, dtype=np.int64), _bits(w), _bits(t)], axis=1)
     )
-    _, first, which = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    canon = first[which.reshape(-1)]  # first occurrence of each candidate's command
-    distinct = np.sort(first)
-    return canon, distinct, np.searchsorted(distinct, canon)
+    return distinct[inverse], distinct, inverse
 
 
 def _distinct_rows(demand: Demand) -> tuple[np.ndarray, np.ndarray]:
@@ -648,12 +642,20 @@ def _distinct_rows(demand: Demand) -> tuple[np.ndarray, np.ndarray]:
     ``rows`` are the first steps of each distinct demand (every field equal bit for bit),
     ascending; step ``k``'s demand is that of step ``rows[row_of[k]]``.
     """
-    keys = np.stack([np.ascontiguousarray(f, dtype=float).view(np.int64) for f in demand], 1)
+    return _distinct_keys(np.stack([_bits(f) for f in demand], axis=1))
+
+
+def _bits(x) -> np.ndarray:
+    """The bit patterns of float values (so that 0.0 and -0.0 stay apart)."""
+    return np.ascontiguousarray(x, dtype=float).view(np.int64)
+
+
+def _distinct_keys(keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rows of ``keys`` by value: the first row of each distinct value (ascending) and, for
+    every row, the position of its value's first row among them."""
     _, first, which = np.unique(keys, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(first)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    return first[order], rank[which.reshape(-1)]
+    distinct = np.sort(first)
+    return distinct, np.searchsorted(distinct, first[which.reshape(-1)])
 
 
 def _relaxation(pt, tr: _Trace, s, penalty, acts, soc0, guess, vguess, max_sweeps, cands=None):
