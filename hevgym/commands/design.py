@@ -362,22 +362,24 @@ def _architecture_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _retry_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
+# The evaluator's ECMS options (evaluate_design's keywords), shared by evaluate and sweep.
+_ECMS_FLAGS = (
+    (
         "--retry-settled",
-        action="store_true",
-        help="where ECMS's factor search runs out of passes, search again on settled "
-        "estimates (slower on such designs; balances some that trail the trace)",
-    )
-
-
-def _screen_argument(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
+        "where ECMS's factor search runs out of passes, search again on settled estimates "
+        "(slower on such designs; balances some that trail the trace)",
+    ),
+    (
         "--screen-trace",
-        action="store_true",
-        help="before ECMS, bound the speed error any controller could have; a design that "
-        "trails a trace by more than 0.5 m/s even so is reported infeasible without MPGs",
-    )
+        "before ECMS, bound the speed error any controller could have; a design that trails "
+        "a trace by more than 0.5 m/s even so is reported infeasible without MPGs",
+    ),
+)
+
+
+def _ecms_arguments(p: argparse.ArgumentParser) -> None:
+    for flag, text in _ECMS_FLAGS:
+        p.add_argument(flag, action="store_true", help=text)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -389,8 +391,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--alpha", type=float, default=1.0, help="weight of J_c in J (Eq. 4.3)")
     p.add_argument("--reading", choices=("consistent", "printed"), default="consistent")
     _architecture_argument(p)
-    _retry_argument(p)
-    _screen_argument(p)
+    _ecms_arguments(p)
     add_json_argument(p)
     p.set_defaults(func=_evaluate)
 
@@ -412,8 +413,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="ECMS only for designs that meet Table 4.7 (the others: violations and J_c)",
     )
     _architecture_argument(p)
-    _retry_argument(p)
-    _screen_argument(p)
+    _ecms_arguments(p)
     add_json_argument(p)
     p.set_defaults(func=_sweep)
 
