@@ -299,6 +299,9 @@ def train_shared_ppo(
     start = time.perf_counter()
     vec = make_vec_env(num_envs, seed, vectoriser, **env_kwargs)
     model = sb3.PPO("MlpPolicy", vec, seed=seed, device="cpu", verbose=0, **ppo)
+    # Nothing is logged (the card holds the run's record); SB3's default logger would
+    # still create an empty SB3-<date> folder in the temporary directory on every learn().
+    model.set_logger(sb3.common.logger.Logger(folder=None, output_formats=[]))
     card: dict[str, Any] = {
         "algo": "ppo",
         "parameter_sharing": True,

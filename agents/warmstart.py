@@ -269,9 +269,11 @@ def warm_start(model, venv, algo: str, data: dict[str, np.ndarray], ws: WarmStar
             actor_state = {k: v.clone() for k, v in model.actor.state_dict().items()}
             ent = getattr(model, "log_ent_coef", None)
             ent_state = ent.detach().clone() if ent is not None else None
-            from stable_baselines3.common.logger import configure
+            from stable_baselines3.common.logger import Logger
 
-            model.set_logger(configure(None, []))  # train() logs; nowhere, here
+            # train() logs; nowhere, here (SB3's configure(None, ...) would leave an empty
+            # SB3-<date> folder in the temporary directory)
+            model.set_logger(Logger(folder=None, output_formats=[]))
             model.train(gradient_steps=ws.critic_steps, batch_size=ws.batch_size)
             model._custom_logger = False  # learn() then sets up the run's own logger
             # train() also moved the actor and the entropy coefficient: undo both, and

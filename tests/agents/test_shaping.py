@@ -153,7 +153,7 @@ def test_action_layer_and_a_teacher_exclude_each_other():
 
 
 def test_sac_warm_start_sets_the_std_and_the_hold_keeps_the_actor(
-    tmp_path, short_cycle_csv, make_spec
+    tmp_path, short_cycle_csv, make_spec, leaves_no_sb3_folders
 ):
     import torch
 

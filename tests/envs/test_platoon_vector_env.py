@@ -141,7 +141,9 @@ def test_native_sb3_vec_env_gives_supersuits_streams():
         make_vec_env(1, vectoriser="ray")
 
 
-def test_shared_ppo_trains_the_same_policy_on_either_vectoriser(tmp_path, check_same_ppo_policies):
+def test_shared_ppo_trains_the_same_policy_on_either_vectoriser(
+    tmp_path, check_same_ppo_policies, leaves_no_sb3_folders
+):
     pytest.importorskip("supersuit")
     pytest.importorskip("torch")
 
