@@ -1,10 +1,10 @@
-"""The headline numbers of docs/reproduction/ch3.md and foundation.md, to their precision.
+"""The headline numbers of docs/reproduction/ch3.md, foundation.md and policies.md.
 
-Each number here is printed in those documents beside the dissertation's (Table 3.7, the
+Each number here is printed in those documents (Table 3.7 beside the dissertation's, the
 speed errors of Section 3.4.2, eta_d and eta_r, Table 3.5's failure modes, the engine and
-machine calibration). A change of the code that moves one fails here, so the document is
-re-measured with the change instead of going stale. Tolerances are half a unit of the last
-digit the document prints.
+machine calibration, the rule-based and ECMS rows of the sedan's policy table). A change
+of the code that moves one fails here, so the document is re-measured with the change
+instead of going stale. Tolerances are half a unit of the last digit the document prints.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import math
 import pytest
 
 import hevgym
-from hevgym import cycles, metrics, sim
+from hevgym import cycles, evaluation, metrics, sim
 from hevgym.params import preset
 from hevgym.physics import engine, machine
 
@@ -116,3 +116,33 @@ def test_machine_rated_point_efficiency(name, key, eff):
     m = getattr(preset(name), f"machine_{key}")
     eta = float(machine.efficiency(m, m.rated_torque_nm, m.base_speed_rad_s))
     assert 100.0 * eta == pytest.approx(eff, abs=0.05)
+
+
+# policies.md, sedan-ch3 table: MPG (SOC-corrected), fuel [g], ECMS factor (listed below it).
+POLICY_ROWS = {
+    ("udds", "rule"): (42.12, 383.3, None),
+    ("udds", "ecms"): (50.38, 416.9, 3.019),
+    ("udds", "aecms"): (49.96, 437.4, 3.031),
+    ("hwfet", "rule"): (47.65, 618.5, None),
+    ("hwfet", "ecms"): (54.22, 531.8, 3.235),
+    ("hwfet", "aecms"): (53.71, 515.0, 3.031),
+}
+
+
+@pytest.fixture(scope="module")
+def policy_rows():
+    episodes = evaluation.compare(
+        "EECVT-UDDS-v0", "rule,ecms,aecms", ("udds", "hwfet"), vehicle="sedan-ch3",
+        progress=False,
+    )  # fmt: skip
+    return {(e.row["cycle"], e.row["policy"]): e.row for e in episodes}
+
+
+@pytest.mark.parametrize("key", sorted(POLICY_ROWS))
+def test_policy_table_sedan(policy_rows, key):
+    row = policy_rows[key]
+    mpg, fuel, factor = POLICY_ROWS[key]
+    assert row["mpg_soc_corrected"] == pytest.approx(mpg, abs=0.005)
+    assert row["fuel_g"] == pytest.approx(fuel, abs=0.05)
+    if factor is not None:
+        assert row["ecms_equivalence"] == pytest.approx(factor, abs=5e-4)
