@@ -148,3 +148,21 @@ def test_results_udds_reference_rows_rule_and_aecms():
     # eta_r of UDDS and A-ECMS's calibrated factor, quoted in the SAC section
     assert round(aecms["eta_r_m"]) == 43761
     assert round(aecms["ecms_equivalence"], 2) == 3.03
+
+
+# --------------------------------------------------------------------------- ch5-rl.md
+
+
+def test_ch5_rl_heterogeneous_400_m_episode_lqr_and_acc():
+    from hevgym.envs.platoon_eval import compare
+
+    out = compare(
+        ["lqr", "acc"], 1, seed=3, vehicles=["heavy-ch5", "medium-ch5", "light-ch5"],
+        road_length_m=400.0, model="full",
+    )  # fmt: skip
+    got = {r["policy"]: r for r in out["results"]}
+    assert round(got["lqr"]["energy_mj"], 3) == 4.385
+    assert round(got["lqr"]["max_headway_error_m"], 2) == 2.70
+    assert round(got["acc"]["energy_mj"], 3) == 4.708
+    assert round(got["acc"]["max_headway_error_m"], 2) == 3.46
+    assert got["lqr"]["collisions"] == got["acc"]["collisions"] == 0
