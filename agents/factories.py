@@ -85,10 +85,11 @@ def surplus_credit_wrapper(env, fraction: float):
     charging parked at the engine's best point (Eq. 3.30 with the signed SOC change), so a
     return credits a final surplus at ``eta_d``. The harness corrects a surplus with
     Eq. 3.31 instead (EV distance), which is worth less: linearised,
-    ``credit = eta_r F/d`` per unit SOC (UDDS: 43,761 m x 0.0334 g/m = 1,460 g, i.e. 0.70
-    ``eta_d``; 0.52 on US06 to 0.78 on HWFET). A policy trained on the env's reward is
-    therefore paid for charging while driving whenever that costs less than ``eta_d``, and
-    SAC found exactly that (the battery charged to the SOC ceiling). This wrapper replaces
+    ``credit = eta_r F/d`` per unit SOC (UDDS, with DP's fuel per metre: 43,761 m x
+    0.0348 g/m = 1,523 g, i.e. 0.73 ``eta_d``; 0.52 on US06 to 0.78 on HWFET). A policy
+    trained on the env's reward is therefore paid for charging while driving whenever that
+    costs less than ``eta_d``, and SAC found exactly that (the battery charged to the SOC
+    ceiling). This wrapper replaces
     ``reward_soc`` by the potential difference ``phi(SOC_k+1) - phi(SOC_k)`` with
     ``phi(x) = eta_d (x - SOC_0)`` below the initial SOC and ``fraction eta_d (x - SOC_0)``
     above it. The return then telescopes to ``-fuel + phi(SOC_N)``: minus the fuel corrected

@@ -19,7 +19,8 @@
 #   critic's gradient (scaled there by tanh' ~ 0.04) and moves engine-off states across
 #   the threshold (u = -0.77) into low-power engine operation;
 # * the reward prices a charge above the initial SOC as the harness's Eq. 3.31 does, not
-#   at the parked-charging price of the env's reward (surplus_credit, 0.70 eta_d on UDDS):
+#   at the parked-charging price of the env's reward (surplus_credit 0.7; Eq. 3.31 credits
+#   0.73 eta_d on UDDS with DP's fuel per metre):
 #   on the env's reward SAC learns to charge to the SOC ceiling, which pays there.
 algo: sac
 policy: MlpPolicy
