@@ -5,7 +5,7 @@ designs, so two constraints are read differently (``reading="consistent"``, the 
 ``reading="printed"`` evaluates them exactly as printed:
 
 * ``a_base_speed`` (c_2): printed ``-(30/pi) x1/x2 + c2 <= 0``, a *minimum* base speed of
-  machine A of 2,000 rpm. Table 4.9's designs have 1,592 and 1,712 rpm (rounded 1,592 and
+  machine A of 2,000 rpm. Table 4.9's designs have 1,562 and 1,712 rpm (rounded 1,592 and
   1,685). The reading that admits them is a *maximum*: ``(30/pi) x1/x2 - c2 <= 0``, i.e. A
   must reach its rated torque by the engine's operating speed (~2,000 rpm, "derived from the
   powertrain kinematics"): at a standstill A turns at the engine's speed and must react the
@@ -16,7 +16,8 @@ designs, so two constraints are read differently (``reading="consistent"``, the 
   Read with machine A's rated torque in place of T_En, ``(x2 + x4) x5 / (r_w m_v)``: in the
   EECVT the downstream shaft receives B's torque plus A's reaction torque, which A can hold
   up to its rating (against the engine, or against the locked crankshaft of Table 3.5).
-  Both designs then pass (2.30 and 2.34 m/s^2 with our masses).
+  Both designs then pass (rounded: 2.33 and 2.41 m/s^2 with our masses; original: 2.35 and
+  2.43).
 
 Table 4.9's second design (rounded) still exceeds c_1 for machine B by 1 V (0.45 x 360 =
 162 V > 161 V): reported as a violation of 0.6 %. Hand-computed values are in the tests.
