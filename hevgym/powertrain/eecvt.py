@@ -207,6 +207,35 @@ def _smaller_root(qb, qc, disc, none):
         return float(np.float64(num) / den)  # NumPy's inf or NaN where a float would raise
 
 
+def held_at_rest(d: Demand) -> tuple[Demand, np.ndarray | float | None]:
+    """The demand on the powertrain of a step that starts and ends at rest, and the torque
+    the friction brakes hold there.
+
+    A vehicle at rest through a step is held by its brakes: its demand is the road load at
+    a standstill (on a grade ``m g sin(theta)`` at the wheels, Eq. 3.3), which the brakes
+    react at the wheels, so the final drive and the shaft carry no torque (Eq. 3.4 with
+    F_w = 0) and machine B is not asked to hold the vehicle with stall torque, which would
+    draw the cells for no motion. This is the forward driver's hold at a stop
+    (:func:`hevgym.controllers.driver.holds_at_rest`) for any step that starts and ends at
+    rest.
+
+    Returns
+    -------
+    demand, held_torque
+        ``demand`` with no wheel force, final-drive or shaft torque where the step is held
+        (``d`` itself where none is), and the shaft torque the brakes hold there [N·m]
+        (0 where the step is not held; None where no step is).
+    """
+    held = (d.speed_start_mps == 0.0) & (d.speed_end_mps == 0.0) & (d.shaft_torque_nm != 0.0)
+    if not ops.any_true(held):
+        return d, None
+    zero = {
+        k: ops.where(held, 0.0, getattr(d, k))
+        for k in ("wheel_force_n", "final_drive_torque_nm", "shaft_torque_nm")
+    }
+    return d._replace(**zero), ops.where(held, d.shaft_torque_nm, 0.0)
+
+
 def decode_flags(flags: int) -> list[str]:
     """Names of the flags set in one ``flags`` value."""
     return [name for bit, name in FLAG_NAMES.items() if int(flags) & bit]
@@ -594,10 +623,17 @@ class EECVT:
             p_dis_max = p_dis_max - _ripple_load_w[0]
             p_chg_max = p_chg_max + _ripple_load_w[1]
 
+        d, t_held = held_at_rest(d)  # a step at rest is held by the friction brakes
         d, w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea, p_eb = self._traction(
             d, shape, w_e, t_e_env, p_dis_max, p_chg_max, dt
         )
         flags |= lim_flags
+        if t_held is not None:
+            # The brakes' holding torque, shaft-equivalent as the step reports brake torque:
+            # T_B + T_E - T_brk = T_shaft with the road's standstill demand (negative on an
+            # uphill, where they keep the vehicle from rolling back). No work at rest.
+            t_brk = t_brk - t_held
+            flags |= ops.where(t_held != 0.0, FRICTION_BRAKE, 0)
         over_a = (flags & A_TORQUE_LIMIT) != 0
         t_cmd_env = ops.minimum(ops.maximum(t_cmd, 0.0), t_a_cap)
         derated = t_e < ops.where(on, t_cmd_env, 0.0) - 1e-9

@@ -79,16 +79,17 @@ def test_limits_hold(pt):
     assert np.all(r.soc[ok] >= bp.soc_min - 1e-9) and np.all(r.soc[ok] <= bp.soc_max + 1e-9)
     assert np.all(r.battery_current_a[ok] <= bp.max_discharge_current_a * (1 + 1e-6))
     assert np.all(-r.battery_current_a[ok] <= bp.max_charge_current_a * (1 + 1e-6))
-    # Brakes only brake; the achieved speed never exceeds the target.
-    assert np.all(r.brake_torque_nm >= 0)
+    # Brakes only brake (a vehicle held at rest on an uphill is held back by them, T_brk < 0:
+    # see held_at_rest); the achieved speed never exceeds the target.
+    parked = (d.speed_start_mps == 0) & (d.speed_end_mps == 0)
+    assert np.all(r.brake_torque_nm[~parked] >= 0)
     assert np.all(r.speed_error_mps >= -1e-12)
     # Flags are consistent with what happened.
     fb = (r.flags & E.FRICTION_BRAKE) != 0
-    np.testing.assert_array_equal(fb, r.brake_torque_nm > 0)
+    np.testing.assert_array_equal(fb, r.brake_torque_nm != 0)
     short = (r.flags & E.SHORTFALL) != 0
     assert np.all(r.speed_error_mps[~short] == 0.0)
-    # (A vehicle parked on a hill that B cannot hold is held by the brakes: flagged, no error.)
-    parked = (d.speed_start_mps == 0) & (d.speed_end_mps == 0)
+    # (A vehicle parked on a hill is held by the brakes: flagged, no error.)
     assert np.all(r.speed_error_mps[short & ~parked] > 0.0)
     clipped = (r.flags & E.ENGINE_CLIPPED) != 0
     assert not np.any(clipped & ~running)
@@ -603,3 +604,33 @@ def test_fortran_ordered_inputs_give_the_c_ordered_result():
         v for k, v in terms.items() if k not in ("fuel", "battery")
     )
     assert np.max(np.abs(resid)) < 1e-6 * np.max(np.abs(terms["battery"]))
+
+
+@pytest.mark.parametrize("grade", [0.05, 0.12, -0.05])
+def test_a_step_at_rest_is_held_by_the_brakes(pt, grade):
+    # At rest through a step the brakes react the grade (Eq. 3.3-3.4 with F_w = 0): B is
+    # not stalled against it, so nothing is drawn from the cells; the brake torque keeps
+    # the shaft balance T_B + T_E - T_brk = T_shaft of the standstill demand.
+    d = pt.demand(0.0, 0.0, 1.0, grade)
+    assert d.shaft_torque_nm != 0.0
+    off = pt.step(d, 0.6, False, 0.0, 0.0, 1.0)
+    assert off.b_torque_nm == 0.0 and off.b_elec_power_w == 0.0
+    assert off.battery_power_w == pytest.approx(pt.vehicle.accessory_power_w)
+    assert off.b_torque_nm + off.engine_torque_nm - off.brake_torque_nm == pytest.approx(
+        d.shaft_torque_nm
+    )
+    assert int(off.flags) & E.FRICTION_BRAKE and off.speed_error_mps == 0.0
+    # With the engine running A's reaction reaches the shaft; the brakes take it with the
+    # grade, and B again does nothing.
+    w, t = pt.engine_point_for_power(10e3)
+    on = pt.step(d, 0.6, True, w, t, 1.0)
+    assert on.b_torque_nm == 0.0
+    assert on.engine_torque_nm - on.brake_torque_nm == pytest.approx(d.shaft_torque_nm)
+    # One element of a batch at rest is held; the moving ones are stepped as alone.
+    v0, v1 = np.array([0.0, 0.0, 5.0]), np.array([0.0, 1.0, 5.0])
+    batch = pt.step(pt.demand(v0, v1, 1.0, grade), 0.6, False, 0.0, 0.0, 1.0)
+    assert batch.b_torque_nm[0] == 0.0
+    for k in (1, 2):
+        alone = pt.step(pt.demand(v0[k], v1[k], 1.0, grade), 0.6, False, 0.0, 0.0, 1.0)
+        assert batch.b_torque_nm[k] == pytest.approx(alone.b_torque_nm, rel=1e-12)
+        assert batch.battery_power_w[k] == pytest.approx(alone.battery_power_w, rel=1e-12)
