@@ -64,6 +64,7 @@ from hevgym.powertrain.eecvt import (
     SHORTFALL,
     Demand,
     StepResult,
+    held_at_rest,
     single_value_result,
     step_result_values,
 )
@@ -220,6 +221,7 @@ class PowerSplit:
             return np.ascontiguousarray(np.broadcast_to(np.asarray(x, dtype=dtype), shape)).ravel()
 
         d = Demand(*(flat(f) for f in demand))
+        d, t_held = held_at_rest(d)  # a step at rest is held by the friction brakes
         soc_f, dt = flat(soc_arr), flat(dt_arr)
         on = flat(engine_on, bool)
         w_cmd, t_cmd = flat(engine_speed_rad_s), flat(engine_torque_nm)
@@ -271,6 +273,9 @@ class PowerSplit:
             out["candidate"][rows] = c
             best[rows] = score[take]
         flags = out["flags"] | np.where(clipped, ENGINE_CLIPPED, 0)
+        if t_held is not None:  # the brakes' holding torque, booked as the EECVT books it
+            out["t_brk"] = out["t_brk"] - t_held
+            flags |= np.where(t_held != 0.0, FRICTION_BRAKE, 0)
         flags |= np.where((flags & (BATTERY_DISCHARGE_LIMIT | BATTERY_CHARGE_LIMIT)) != 0,
                           window, 0)  # fmt: skip
         res = self._assemble(out, d, demand, soc_f, on, flags, dt, shape)

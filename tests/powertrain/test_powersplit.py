@@ -95,7 +95,8 @@ def test_limits_are_respected_and_flagged(pt):
     fine = ok_speed & ((r.flags & E.ENGINE_DERATED) == 0)
     assert np.all(r.battery_power_w[fine] <= p_dis[fine] + 1.0)
     assert np.all(r.battery_power_w[fine] >= -p_chg[fine] - 1.0)
-    assert np.all(r.brake_torque_nm >= 0.0)
+    parked = (d.speed_start_mps == 0.0) & (d.speed_end_mps == 0.0)  # held back uphill
+    assert np.all(r.brake_torque_nm[~parked] >= 0.0)
     assert np.all(r.soc[ok_speed] >= v.battery.soc_min - 1e-9)
     assert np.all(r.soc[ok_speed] <= v.battery.soc_max + 1e-9)
     short = (r.flags & E.SHORTFALL) != 0
@@ -226,3 +227,14 @@ def test_bp3_shifts_to_hi_when_lo_would_overspeed_mg2(vehicle):
         assert pt.modes[int(det.mode)].name == names[1]
         assert float(r.b_speed_rad_s) == pytest.approx(1.9 * w_out)
         assert (int(r.flags) & E.B_OVERSPEED) == 0
+
+
+@pytest.mark.parametrize("grade", [0.05, -0.05])
+def test_a_step_at_rest_is_held_by_the_brakes(pt, grade):
+    # As the EECVT (eecvt.held_at_rest): at rest the brakes react the grade, MG2 is not
+    # stalled against it, and the brake torque keeps the output's torque balance.
+    d = pt.demand(0.0, 0.0, 1.0, grade)
+    r = pt.step(d, 0.6, False, 0.0, 0.0, 1.0)
+    assert r.b_torque_nm == 0.0 and r.b_elec_power_w == 0.0 and r.a_elec_power_w == 0.0
+    assert r.brake_torque_nm == pytest.approx(-float(d.shaft_torque_nm))
+    assert int(r.flags) & E.FRICTION_BRAKE and r.speed_error_mps == 0.0
