@@ -63,7 +63,7 @@ from hevgym.errors import ConfigError
 from hevgym.params import VehicleParams, load_vehicle
 from hevgym.physics import road as road_model
 from hevgym.physics.ledger import EnergyLedger
-from hevgym.powertrain.eecvt import EECVT, FRICTION_BRAKE, SHORTFALL, Demand, StepResult
+from hevgym.powertrain.eecvt import EECVT, SHORTFALL, Demand, StepResult, held_at_rest
 
 STEP_FIELDS = StepResult._fields
 EXTRA_FIELDS = (
@@ -703,10 +703,11 @@ def run_forward(spec: SimSpec, pt=None) -> Trajectory:
         saved = (speed, request, driver.integral_m)
         rec = _drive_segment(ctx, i, j, speed, request)
         d = pt.demand(rec["v0"], rec["v1"], rec["dt"], grade[i:j])
-        held = (rec["v0"] == 0.0) & (v_ref[i:j] == 0.0) & (v_ref[i + 1 : j + 1] == 0.0)
-        d_pt = _held_by_brakes(d, held)
+        # A stop the driver holds starts and ends at rest: the step holds it with the
+        # brakes (held_at_rest), and the final drive carries no torque there.
+        d_pt = held_at_rest(d)[0]
         r, soc_out, converged = _segment(
-            pt, d_pt, soc, rec["on"], rec["w_e"], rec["t_e"], rec["dt"], tol
+            pt, d, soc, rec["on"], rec["w_e"], rec["t_e"], rec["dt"], tol
         )
         cut = j - i if converged else 1
         changed = np.nonzero(ctrl.next_mode(ctrl.mode, soc_out) != ctrl.mode)[0]
@@ -724,7 +725,6 @@ def run_forward(spec: SimSpec, pt=None) -> Trajectory:
                 part[key] = rec[key][:cut]
             part["soc_mode"] = np.full(cut, ctrl.mode)
             part["output_torque_nm"] = np.array(d_pt.final_drive_torque_nm[:cut])
-            _book_brake_hold(part, d.shaft_torque_nm[:cut], held[:cut])
             chunks.append(part)
             soc = float(soc_out[cut - 1])
             speed = float(r.speed_mps[cut - 1])
@@ -810,19 +810,15 @@ def _forward_scalar_step(ctx, i, speed, request, soc):
     pt, ctrl, driver = ctx[0], ctx[1], ctx[3]
     (state, on, w_e, t_e), dt, integral_before, out = _decide_and_drive(ctx, i, speed, request)
     g = float(ctx[8][i])
-    v_ref = ctx[7]
-    held = np.array(speed == 0.0 and v_ref[i] == 0.0 and v_ref[i + 1] == 0.0)
     d = pt.demand(speed, out[0], dt, g)
-    d_pt = _held_by_brakes(d, held)
-    r = pt.step(d_pt, soc, on, w_e, t_e, dt)
+    r = pt.step(d, soc, on, w_e, t_e, dt)  # a held stop: the brakes hold it (held_at_rest)
     if int(r.flags) & SHORTFALL:
         # Re-drive the step with the acceleration capped at what the powertrain reached.
         driver.integral_m = integral_before
         _, dt, _, out = _decide_and_drive(
             ctx, i, speed, request, float(r.accel_mps2), (state, on, w_e, t_e)
         )
-        d = d_pt = pt.demand(speed, min(out[0], float(r.speed_mps)), dt, g)
-        held = np.array(False)  # a held step asks for no torque, so it never falls short
+        d = pt.demand(speed, min(out[0], float(r.speed_mps)), dt, g)
         r = pt.step(d, soc, on, w_e, t_e, dt)
     _, err_max, req_mean, _req_max, thr, brk = out
     part = {f: np.atleast_1d(np.asarray(getattr(r, f))).copy() for f in STEP_FIELDS}
@@ -830,47 +826,9 @@ def _forward_scalar_step(ctx, i, speed, request, soc):
         state=np.array([state]), request_nm=np.array([req_mean]), throttle=np.array([thr]),
         brake=np.array([brk]), speed_error_max_mps=np.array([err_max]),
         soc_mode=np.array([ctrl.mode]),
-        output_torque_nm=np.atleast_1d(np.asarray(d_pt.final_drive_torque_nm)).copy(),
+        output_torque_nm=np.atleast_1d(np.asarray(held_at_rest(d)[0].final_drive_torque_nm)),
     )  # fmt: skip
-    _book_brake_hold(part, np.atleast_1d(d.shaft_torque_nm), np.atleast_1d(held))
     return part, float(r.soc), float(r.speed_mps), req_mean
-
-
-def _held_by_brakes(d: Demand, held: np.ndarray) -> Demand:
-    """The demand on the powertrain where the driver holds the vehicle at rest.
-
-    A held step (the vehicle and the trace at rest throughout; see
-    :func:`hevgym.controllers.driver.holds_at_rest`) has no speed change, so its demand is
-    the road load at a standstill: on a grade, ``m g sin(theta)`` at the wheels (Eq. 3.3).
-    The friction brakes react it at the wheels, so the final drive and the shaft carry no
-    torque (Eq. 3.4 with F_w = 0): B is not asked to hold the vehicle against the grade.
-    """
-    if not np.any(held):
-        return d
-    zero = {
-        k: np.where(held, 0.0, getattr(d, k))
-        for k in ("wheel_force_n", "final_drive_torque_nm", "shaft_torque_nm")
-    }
-    return d._replace(**zero)
-
-
-def _book_brake_hold(part: dict[str, np.ndarray], shaft_torque_nm, held: np.ndarray) -> None:
-    """Book the brakes' holding torque of held steps in ``part`` (in place).
-
-    ``brake_torque_nm`` is shaft-equivalent, as the powertrain step reports it, and keeps
-    the shaft balance ``T_B + T_E - T_brk = T_shaft`` with the road's standstill demand:
-    the step's brake torque minus the grade's shaft torque (negative on an uphill, where
-    the brakes keep the vehicle from rolling back). A held step where the brakes carry
-    torque is flagged ``friction_brake``, as the powertrain step flags its brakes. At a
-    standstill the brakes do no work, so the energy ledger is unchanged.
-    """
-    if not np.any(held):
-        return
-    t_s = np.where(held, np.asarray(shaft_torque_nm, dtype=float), 0.0)
-    part["brake_torque_nm"] = part["brake_torque_nm"] - t_s
-    part["flags"] = np.where(
-        held & (part["brake_torque_nm"] != 0.0), part["flags"] | FRICTION_BRAKE, part["flags"]
-    )
 
 
 def _integrate_driver(lon, driver, capacity_nm, v0, vr0, vr1, grade, m, h, a_cap, passes=1):
