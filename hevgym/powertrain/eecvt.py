@@ -12,7 +12,8 @@ input shaft (speed omega_d); B's stator is fixed (Section 3.1). With rigid shaft
   final drive (Eq. 4.7-4.9 with the vehicle's inertia counted in T_d), so B closes the gap
   between the engine's torque and the torque the trace requires;
 * friction brakes act on the final-drive input shaft (the convention of Eq. 5.34) and take
-  what regeneration cannot.
+  what regeneration cannot; a step that starts and ends at rest is held by them, the
+  powertrain asked for nothing (:func:`held_at_rest`).
 
 The step is backward-facing: given the speed at the start and the target speed at the end of
 a step, it computes what every component must do, applies every limit (engine torque and
