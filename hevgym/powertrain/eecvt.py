@@ -624,17 +624,10 @@ class EECVT:
             p_dis_max = p_dis_max - _ripple_load_w[0]
             p_chg_max = p_chg_max + _ripple_load_w[1]
 
-        d, t_held = held_at_rest(d)  # a step at rest is held by the friction brakes
         d, w_d, w_a, t_b, t_brk, t_e, lim_flags, t_a_cap, p_ea, p_eb = self._traction(
             d, shape, w_e, t_e_env, p_dis_max, p_chg_max, dt
         )
         flags |= lim_flags
-        if t_held is not None:
-            # The brakes' holding torque, shaft-equivalent as the step reports brake torque:
-            # T_B + T_E - T_brk = T_shaft with the road's standstill demand (negative on an
-            # uphill, where they keep the vehicle from rolling back). No work at rest.
-            t_brk = t_brk - t_held
-            flags |= ops.where(t_held != 0.0, FRICTION_BRAKE, 0)
         over_a = (flags & A_TORQUE_LIMIT) != 0
         t_cmd_env = ops.minimum(ops.maximum(t_cmd, 0.0), t_a_cap)
         derated = t_e < ops.where(on, t_cmd_env, 0.0) - 1e-9
@@ -758,11 +751,13 @@ class EECVT:
     def _traction(self, d: Demand, shape, w_e, t_e_env, p_dis_max, p_chg_max, dt):
         """:meth:`_resolve`, and where B at its upper bound cannot close the gap, the speed
         the vehicle does reach with every limit applied again there
-        (:meth:`_resolve_shortfall`).
+        (:meth:`_resolve_shortfall`). A step at rest is held by the brakes
+        (:func:`held_at_rest`).
 
         Returns ``(d, w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea, p_eb)``: ``d`` the
         demand of the speed reached, the rest as :meth:`_resolve` returns them.
         """
+        d, t_held = held_at_rest(d)
         w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea, p_eb = self._resolve(
             d, w_e, t_e_env, p_dis_max, p_chg_max
         )
@@ -777,6 +772,12 @@ class EECVT:
             w_a = w_e - w_d
             t_a_cap = machine_model.max_torque_nm(self.vehicle.machine_a, w_a)
             p_ea = p_eb = None  # the machines' speeds and torques changed
+        if t_held is not None:
+            # The brakes' holding torque, shaft-equivalent as the step reports brake torque:
+            # T_B + T_E - T_brk = T_shaft with the road's standstill demand (negative on an
+            # uphill, where they keep the vehicle from rolling back). No work at rest.
+            t_brk = t_brk - t_held
+            flags |= ops.where(t_held != 0.0, FRICTION_BRAKE, 0)
         return d, w_d, w_a, t_b, t_brk, t_e, flags, t_a_cap, p_ea, p_eb
 
     def _engine_envelope(self, on, w_cmd, t_cmd):
