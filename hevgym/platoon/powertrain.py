@@ -355,18 +355,16 @@ class EECVTFleet:
         """:meth:`realise` of the vehicles sharing powertrain ``pt`` (C-contiguous inputs)."""
         v1 = speed_for_force_batch(load, f_cmd, v0, dt_s, g, dr)
         # A vehicle that stays at rest through the step is held by its friction brakes: the
-        # powertrain is asked for nothing (on a grade it would otherwise hold the vehicle
-        # with stalled machine torque, drawing the cells for no motion).
+        # powertrain's step asks it for nothing there (EECVT's held_at_rest).
         held = (v0 <= 0.0) & (v1 <= 0.0)
-        g_pt = np.where(held, 0.0, g) if held.any() else g
-        demand: Demand = pt.demand(v0, v1, dt_s, g_pt, dr)
+        demand: Demand = pt.demand(v0, v1, dt_s, g, dr)
         weight = self.equivalence * soc_penalty(soc, soc_des, self.soc_half_window)
         actions = self._candidates(pt, demand, soc)
         _, r = ecms_step(pt, demand, soc, weight, actions, dt_s)
         if np.array_equal(r.speed_mps, demand.speed_end_mps):
             achieved = demand.wheel_force_n  # the commanded speed was reached everywhere
         else:
-            achieved = pt.demand(v0, r.speed_mps, dt_s, g_pt, dr).wheel_force_n
+            achieved = pt.demand(v0, r.speed_mps, dt_s, g, dr).wheel_force_n
         if held.any():  # the wheels' force at rest: the grade's (brakes), as PowerLimitFleet
             achieved = np.where(held, load.weight_n * np.sin(np.arctan(g)), achieved)
         return Realised(r.speed_mps, r.soc, r.energy_fuel_j, r.energy_battery_j,
